@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Create (or reuse) the project's virtual environment and install vbes with its test extras.
+# Called by `make demo` / `make test`; safe to re-run.
+set -euo pipefail
+VENV="${1:-.venv}"
+PYTHON="${PYTHON:-python3}"
+
+"$PYTHON" - <<'PY' || { echo "setup: Python >= 3.11 is required" >&2; exit 1; }
+import sys
+sys.exit(0 if sys.version_info >= (3, 11) else 1)
+PY
+
+# Headless OpenGL for MuJoCo (MUJOCO_GL=egl): Mesa's EGL. Present on this machine kind;
+# installed from Debian's packages where it is missing.
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1'; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri libgles2 >/dev/null
+    else
+        echo "setup: libEGL is missing; install Debian's libegl1 and libgl1-mesa-dri" >&2
+        exit 1
+    fi
+fi
+
+if [ ! -x "$VENV/bin/python" ]; then
+    "$PYTHON" -m venv "$VENV"
+fi
+"$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
+# torch exactly 2.13.0: the CPU wheel on disk; any other release pulls a multi-GB CUDA build.
+"$VENV/bin/python" -m pip install -q "torch==2.13.0" 2>&1 | grep -v '^WARNING: Location' || true
+"$VENV/bin/python" -m pip install -q -e ".[test]" 2>&1 | grep -v '^WARNING: Location' || true
+"$VENV/bin/python" -c "import vbes, torch, mujoco" >/dev/null
