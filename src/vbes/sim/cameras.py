@@ -131,8 +131,17 @@ class CameraRig:
         specs = config.view_specs()
         if not specs:
             raise ConfigError(f"{field_name}.views: expected at least one camera, got an empty list")
+        self.specs = specs
+        self.cameras = []
         for i, spec in enumerate(specs):
             _validate_spec(spec, f"{field_name}.views[{i}]")
+            cam = resolve_view(spec, f"rig/{i}", self.table_center)
+            if not sees_point(cam, self.table_center):
+                raise ConfigError(
+                    f"{field_name}.views[{i}]: camera looks away from the table "
+                    f"(the table-top centre {self.table_center.round(3).tolist()} is not in its image)"
+                )
+            self.cameras.append(cam)
         n = config.views_per_episode
         require(
             isinstance(n, int) and 1 <= n <= len(specs),
@@ -143,14 +152,6 @@ class CameraRig:
         for name in ("jitter_azimuth_deg", "jitter_elevation_deg", "jitter_distance"):
             value = getattr(config, name)
             require(value >= 0, f"{field_name}.{name}", "a non-negative jitter", value)
-        self.specs = specs
-        self.cameras = [resolve_view(s, f"rig/{i}", self.table_center) for i, s in enumerate(specs)]
-        for i, cam in enumerate(self.cameras):
-            if not sees_point(cam, self.table_center):
-                raise ConfigError(
-                    f"{field_name}.views[{i}]: camera looks away from the table "
-                    f"(the table-top centre {self.table_center.round(3).tolist()} is not in its image)"
-                )
 
     def __len__(self) -> int:
         return len(self.cameras)
