@@ -32,6 +32,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
@@ -71,7 +72,7 @@ def view_sheet(views: list[View], box_center: np.ndarray, box_half: np.ndarray, 
 def run_task(task: str, out: Path, seed: int) -> dict[str, Any]:
     env = gym.make(ENV_IDS[task], render_mode="rgb_array", task={"max_episode_steps": 160})
     raw = env.unwrapped
-    _, info = env.reset(seed=seed)
+    _, info = env.reset(seed=seed, options={"object": 0})  # the embedded 5 cm block
     state = raw.abstract_state()
     views = raw.render_views(camera_ids=list(range(len(raw.rig))))
     sheet = view_sheet(views, state.box_center, state.box_half_extents)

@@ -156,7 +156,7 @@ class AbstractState:
 
     grip_pos: np.ndarray
     grip_rot: np.ndarray  # 3 x 3
-    finger_pos: np.ndarray  # (left, right) opening, 0..0.05 m each
+    finger_pos: np.ndarray  # the two fingers' openings, 0..0.05 m each
     object_centroid: np.ndarray
     object_quat: np.ndarray
     box_center: np.ndarray
@@ -216,6 +216,7 @@ class TabletopEnv(gym.Env):
         self._blowup_hi = (self._workspace_hi + 0.3).tolist()
         act_dim = 4 if cfg.control.orientation == "fixed" else 7
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(act_dim,), dtype=np.float32)
+        self._action_shape = (act_dim,)
         goal_box = gym.spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32)
         spaces: dict[str, gym.Space] = {
             "observation": gym.spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float32),
@@ -253,6 +254,7 @@ class TabletopEnv(gym.Env):
         if self.scene is not scene:
             self.scene = scene
             self.data = mujoco.MjData(scene.model)
+            self._v = _DataViews(scene, self.data)
             self._home_state = home
             if self._renderer is not None:
                 self._renderer.set_model(scene.model)
@@ -326,6 +328,7 @@ class TabletopEnv(gym.Env):
                 break
         self._start_centroid = d.xipos[scene.object_body].copy()
         self._goal = self._sample_goal(rng)
+        self._goal32 = self._goal.astype(np.float32)
         m.site_pos[scene.goal_site] = self._goal
         mujoco.mj_forward(m, d)
 
@@ -338,7 +341,7 @@ class TabletopEnv(gym.Env):
         self._steps = 0
         self._success_ever = False
         self._blowup: str | None = None
-        self._warnings = self._warning_count(d)
+        self._warnings = int(self._v.warnings.sum())
         obs = self._observation()
         info = {
             "is_success": 0.0,
@@ -373,8 +376,8 @@ class TabletopEnv(gym.Env):
         m = scene.model
         ctl = self.config.control
         a = np.asarray(action, dtype=np.float64)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action: expected shape {self.action_space.shape}, got {a.shape}")
+        if a.shape != self._action_shape:
+            raise ValueError(f"action: expected shape {self._action_shape}, got {a.shape}")
         a = a.clip(-1.0, 1.0)
         target = self._target_pos + a[:3] * ctl.max_dpos
         self._target_pos = target.clip(self._workspace_lo, self._workspace_hi)
@@ -427,11 +430,11 @@ class TabletopEnv(gym.Env):
             return
         scene, d = self.scene, self.data
         assert scene is not None and d is not None
-        warnings = self._warning_count(d)
-        ov = scene.object_qvel
-        vx, vy, vz = d.qvel[ov : ov + 3]
+        v = self._v
+        warnings = int(v.warnings.sum())
+        vx, vy, vz = v.obj_linvel
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        x, y, z = d.xipos[scene.object_body]
+        x, y, z = v.centroid
         lo, hi = self._blowup_lo, self._blowup_hi
         if warnings > self._warnings or not math.isfinite(speed):
             self._blowup = "unstable physics (NaN or huge acceleration; MuJoCo reset the state)"
@@ -439,15 +442,6 @@ class TabletopEnv(gym.Env):
             self._blowup = f"object flung at {speed:.1f} m/s"
         elif not (lo[0] < x < hi[0] and lo[1] < y < hi[1] and lo[2] < z < hi[2]):
             self._blowup = "object left the workspace"
-
-    @staticmethod
-    def _warning_count(d: mujoco.MjData) -> int:
-        w = d.warning
-        return (
-            w[mujoco.mjtWarning.mjWARN_BADQACC].number
-            + w[mujoco.mjtWarning.mjWARN_BADQPOS].number
-            + w[mujoco.mjtWarning.mjWARN_BADQVEL].number
-        )
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
         """Vectorised reward (HER relabels with it): sparse -1/0 or negative distance."""
@@ -458,15 +452,17 @@ class TabletopEnv(gym.Env):
 
     # ------------------------------------------------------------------- observations
     def abstract_state(self) -> AbstractState:
-        scene, d = self.scene, self.data
-        assert scene is not None and d is not None
+        """The current abstract state (copies, safe to keep)."""
+        if self.data is None:
+            raise RuntimeError("abstract_state() called before reset()")
+        v = self._v
         center, half = self._object_box()
         return AbstractState(
-            grip_pos=d.site_xpos[scene.grip_site].copy(),
-            grip_rot=d.xmat[scene.gripper_body].reshape(3, 3).copy(),
-            finger_pos=d.qpos[scene.finger_qpos].copy(),
-            object_centroid=d.xipos[scene.object_body].copy(),
-            object_quat=d.xquat[scene.object_body].copy(),
+            grip_pos=v.grip_pos.copy(),
+            grip_rot=v.grip_rot.copy(),
+            finger_pos=v.finger_pos.copy(),
+            object_centroid=v.centroid.copy(),
+            object_quat=v.obj_quat.copy(),
             box_center=center,
             box_half_extents=half,
             goal=self._goal.copy(),
@@ -474,52 +470,45 @@ class TabletopEnv(gym.Env):
 
     def _object_box(self) -> tuple[np.ndarray, np.ndarray]:
         """World axis-aligned box of the object (exact: from its convex hull vertices)."""
-        scene, d = self.scene, self.data
-        assert scene is not None and d is not None
-        rot = d.xmat[scene.object_body].reshape(3, 3)
-        pts = rot @ scene.hull_T  # 3 x N: reducing along the last axis is fast in NumPy
+        v = self._v
+        pts = v.obj_rot @ v.hull_T  # 3 x N: reducing along the last axis is fast in NumPy
         lo, hi = np.minimum.reduce(pts, axis=1), np.maximum.reduce(pts, axis=1)
-        return d.xpos[scene.object_body] + (lo + hi) / 2, (hi - lo) / 2
+        return v.obj_pos + (lo + hi) / 2, (hi - lo) / 2
 
     def _observation(self) -> dict[str, Any]:
-        scene, d = self.scene, self.data
+        scene, d, v = self.scene, self.data, self._v
         assert scene is not None and d is not None
-        grip = d.site_xpos[scene.grip_site]
-        grip_rot = d.xmat[scene.gripper_body].reshape(3, 3)
-        centroid = d.xipos[scene.object_body]
         center, half = self._object_box()
-        quat = d.xquat[scene.object_body]
-        ov = scene.object_qvel
-        grip_vel = np.empty(6)
-        mujoco.mj_objectVelocity(scene.model, d, mujoco.mjtObj.mjOBJ_SITE, scene.grip_site, grip_vel, 0)
+        quat = v.obj_quat
+        mujoco.mj_objectVelocity(scene.model, d, mujoco.mjtObj.mjOBJ_SITE, scene.grip_site, v.grip_vel, 0)
         vec = np.concatenate(
             [
-                grip,
-                grip_rot[:, :2].T.ravel(),
-                d.qpos[scene.finger_qpos],
-                centroid,
-                centroid - grip,
+                v.grip_pos,
+                v.grip_rot[:, :2].T.ravel(),
+                v.finger_pos,
+                v.centroid,
+                v.centroid - v.grip_pos,
                 center,
                 half,
                 quat if quat[0] >= 0 else -quat,
-                d.qvel[ov : ov + 3],
-                d.qvel[ov + 3 : ov + 6],
-                grip_vel[3:],
-                d.qvel[scene.finger_qvel],
+                v.obj_linvel,
+                v.obj_angvel,
+                v.grip_vel[3:],
+                v.finger_vel,
             ]
         ).astype(np.float32)
         obs: dict[str, Any] = {
             "observation": vec,
-            "achieved_goal": centroid.astype(np.float32),
-            "desired_goal": self._goal.astype(np.float32),
+            "achieved_goal": v.centroid.astype(np.float32),
+            "desired_goal": self._goal32.copy(),
         }
         if self.config.include_views:
             views = self.render_views()
             obs["views"] = {
-                "rgb": np.stack([v.rgb for v in views]),
-                "depth": np.stack([v.depth for v in views]),
-                "intrinsics": np.stack([v.K for v in views]).astype(np.float32),
-                "world_T_cam": np.stack([v.world_T_cam for v in views]).astype(np.float32),
+                "rgb": np.stack([view.rgb for view in views]),
+                "depth": np.stack([view.depth for view in views]),
+                "intrinsics": np.stack([view.K for view in views]).astype(np.float32),
+                "world_T_cam": np.stack([view.world_T_cam for view in views]).astype(np.float32),
             }
         return obs
 
@@ -564,6 +553,28 @@ class TabletopEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class _DataViews:
+    """Live NumPy views into MjData for everything read every step (no per-step lookups)."""
+
+    def __init__(self, scene: SceneModel, d: mujoco.MjData):
+        ob, ov, fq, fv = scene.object_body, scene.object_qvel, scene.finger_qpos, scene.finger_qvel
+        self.grip_pos = d.site_xpos[scene.grip_site]
+        self.grip_rot = d.xmat[scene.gripper_body].reshape(3, 3)
+        self.centroid = d.xipos[ob]
+        self.obj_pos = d.xpos[ob]
+        self.obj_rot = d.xmat[ob].reshape(3, 3)
+        self.obj_quat = d.xquat[ob]
+        self.obj_linvel = d.qvel[ov : ov + 3]
+        self.obj_angvel = d.qvel[ov + 3 : ov + 6]
+        # The two finger joints are adjacent in qpos/qvel; a slice keeps them a live view.
+        self.finger_pos = d.qpos[min(fq) : max(fq) + 1]
+        self.finger_vel = d.qvel[min(fv) : max(fv) + 1]
+        assert len(self.finger_pos) == 2 and len(self.finger_vel) == 2, "finger joints are not adjacent"
+        self.warnings = d.warning.number
+        self.hull_T = scene.hull_T
+        self.grip_vel = np.empty(6)
 
 
 def _get_state(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:

@@ -22,11 +22,14 @@ def servo_action(
     elevation: float = math.pi / 2,
     roll: float = 0.0,
     fingers: float = 1.0,
+    max_step: float | None = None,
 ) -> np.ndarray:
-    """Action that moves the grip site toward ``pos`` (at most ``max_dpos`` per axis) with the
-    gripper at (yaw, elevation, roll) and the fingers at ``fingers`` (1 open, 0 closed)."""
+    """Action that moves the grip site toward ``pos`` (at most ``max_step``, default the env's
+    ``max_dpos``, per axis) with the gripper at (yaw, elevation, roll) and the fingers at
+    ``fingers`` (1 open, 0 closed)."""
     ctl = env.config.control
-    delta = np.clip((np.asarray(pos) - state.grip_pos) / ctl.max_dpos, -1.0, 1.0)
+    limit = ctl.max_dpos if max_step is None else min(max_step, ctl.max_dpos)
+    delta = np.clip(np.asarray(pos) - state.grip_pos, -limit, limit) / ctl.max_dpos
     finger_cmd = 2.0 * fingers - 1.0
     if ctl.orientation == "fixed":
         return np.array([*delta, finger_cmd], dtype=np.float32)
@@ -60,19 +63,30 @@ def grasp_script(env: TabletopEnv, hold_steps: int = 100) -> Iterator[np.ndarray
 
 
 def push_script(env: TabletopEnv, steps: int = 200) -> Iterator[np.ndarray]:
-    """Go behind the object (seen from the goal), lower the gripper, push it to the goal."""
-    s = env.abstract_state()
-    direction = s.goal[:2] - s.object_centroid[:2]
-    direction /= max(np.linalg.norm(direction), 1e-6)
-    radius = float(np.linalg.norm(s.box_half_extents[:2])) + 0.03
+    """Closed-loop pusher: get behind the object (seen from the goal), then push through it;
+    re-approach from behind whenever the object drifts off the line to the goal."""
     z = env.config.scene.table_height + 0.025
-    behind = s.object_centroid[:2] - direction * radius
-    for target, n in ((np.array([*behind, z + 0.12]), 20), (np.array([*behind, z]), 15)):
-        for _ in range(n):
-            s = env.abstract_state()
-            yield servo_action(env, s, target, fingers=0.0)
+    s = env.abstract_state()
+    radius = float(np.linalg.norm(s.box_half_extents[:2])) + 0.02
     for _ in range(steps):
         s = env.abstract_state()
         to_goal = s.goal[:2] - s.object_centroid[:2]
-        aim = s.object_centroid[:2] - direction * (radius - 0.02) + to_goal
-        yield servo_action(env, s, np.array([*aim, z]), fingers=0.0)
+        dist = float(np.linalg.norm(to_goal))
+        if dist < 0.01:
+            yield servo_action(env, s, np.array([*s.grip_pos[:2], z + 0.05]), fingers=0.0)
+            continue
+        direction = to_goal / dist
+        behind = s.object_centroid[:2] - direction * radius
+        rel = s.grip_pos[:2] - s.object_centroid[:2]
+        along = float(rel @ direction)
+        lateral = float(np.linalg.norm(rel - along * direction))
+        if along > -radius * 0.6 or lateral > 0.02:
+            # Not behind the object: go there above the object's height, then descend.
+            high = s.box_center[2] + s.box_half_extents[2] + 0.03
+            far = float(np.linalg.norm(s.grip_pos[:2] - behind))
+            target_z = z if far < 0.015 else max(high, z)
+            yield servo_action(env, s, np.array([*behind, target_z]), fingers=0.0, max_step=0.03)
+        else:
+            # Push slowly (1.5 cm per step) so the object slides rather than flies.
+            push_to = s.object_centroid[:2] + direction * min(dist, 0.05)
+            yield servo_action(env, s, np.array([*push_to, z]), fingers=0.0, max_step=0.015)
