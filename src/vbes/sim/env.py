@@ -481,7 +481,8 @@ class TabletopEnv(gym.Env):
         center, half = self._object_box()
         quat = v.obj_quat
         mujoco.mj_objectVelocity(scene.model, d, mujoco.mjtObj.mjOBJ_SITE, scene.grip_site, v.grip_vel, 0)
-        vec = np.concatenate(
+        vec = np.empty(OBS_DIM, dtype=np.float32)
+        np.concatenate(
             [
                 v.grip_pos,
                 v.grip_rot[:, :2].T.ravel(),
@@ -495,8 +496,10 @@ class TabletopEnv(gym.Env):
                 v.obj_angvel,
                 v.grip_vel[3:],
                 v.finger_vel,
-            ]
-        ).astype(np.float32)
+            ],
+            out=vec,
+            casting="same_kind",
+        )
         obs: dict[str, Any] = {
             "observation": vec,
             "achieved_goal": v.centroid.astype(np.float32),
