@@ -175,6 +175,11 @@ def test_scripted_poses_are_reached_in_both_envs():
             y, e, _ = geometry.gripper_angles(s.grip_rot)
             assert abs(geometry.wrap_angle(y - yaw)) < math.radians(3), (task, yaw, y)
             assert abs(e - elevation) < math.radians(3)
+            # The gripper tracks the commanded target itself (the mocap weld), not only
+            # through the servo's feedback.
+            cmd_pos, cmd_rot = raw.commanded_pose
+            assert np.linalg.norm(s.grip_pos - cmd_pos) < 0.002
+            assert geometry.angle_between_rotations(s.grip_rot, cmd_rot) < math.radians(1)
         env.close()
 
 

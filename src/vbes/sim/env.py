@@ -548,6 +548,11 @@ class TabletopEnv(gym.Env):
         return self.renderer.render_overview(self.data, self.scene.overview_camera, w, h)
 
     @property
+    def commanded_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The grip-site position and gripper rotation the controller currently commands."""
+        return self._target_pos.copy(), self._target_rot.copy()
+
+    @property
     def episode_cameras(self) -> list[Any]:
         """The cameras drawn for this episode (with any jitter applied)."""
         return [cam for _, cam in self._episode_views]
