@@ -308,6 +308,7 @@ class TabletopEnv(gym.Env):
         self._target_pos = self._home.copy()
         self._target_rot = self._home_rot.copy()
         self._target_quat = geometry.matrix_to_quat(self._target_rot)
+        self._grip_offset = self._target_rot @ GRIP_OFFSET
         self._fingers = 1.0
         self._apply_target(scene, d, self._target_pos, self._target_rot, self._fingers)
 
@@ -392,9 +393,13 @@ class TabletopEnv(gym.Env):
             )
             self._target_quat = None
         self._fingers = (a[-1] + 1.0) / 2.0
+        v = self._v
         if self._target_quat is None:
             self._target_quat = geometry.matrix_to_quat(self._target_rot)
-        self._apply_target(scene, d, self._target_pos, self._target_rot, self._fingers, self._target_quat)
+            self._grip_offset = self._target_rot @ GRIP_OFFSET
+        v.mocap_pos[:] = self._target_pos - self._grip_offset
+        v.mocap_quat[:] = self._target_quat
+        v.ctrl_fingers[:] = self._fingers * FINGER_RANGE
         mujoco.mj_step(m, d, nstep=ctl.substeps)
         self._steps += 1
         self._check_blowup()
@@ -581,6 +586,11 @@ class _DataViews:
         self.finger_vel = d.qvel[min(fv) : max(fv) + 1]
         assert len(self.finger_pos) == 2 and len(self.finger_vel) == 2, "finger joints are not adjacent"
         self.warnings = d.warning.number
+        self.mocap_pos = d.mocap_pos[scene.mocap]
+        self.mocap_quat = d.mocap_quat[scene.mocap]
+        fa = scene.finger_actuators
+        self.ctrl_fingers = d.ctrl[min(fa) : max(fa) + 1]
+        assert len(self.ctrl_fingers) == 2, "finger actuators are not adjacent"
         self.hull_T = scene.hull_T
         self.grip_vel = np.empty(6)
 
