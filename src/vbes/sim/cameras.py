@@ -7,7 +7,7 @@ each as a MuJoCo camera so renders and extrinsics agree by construction.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -184,14 +184,3 @@ def sees_point(camera: Camera, point: np.ndarray) -> bool:
     """True when ``point`` is in front of the camera and inside its image."""
     u, v, z = geometry.project(camera.K, camera.world_T_cam, np.asarray(point)[None])[0]
     return bool(z > 0 and 0 <= u <= camera.width and 0 <= v <= camera.height)
-
-
-def with_offset(
-    config: CameraRigConfig, azimuth_offset_deg: float = 0.0, distance: float | None = None
-) -> CameraRigConfig:
-    """A rig the selector never saw: the grid shifted in azimuth and/or moved in distance."""
-    return replace(
-        config,
-        azimuths_deg=tuple(a + azimuth_offset_deg for a in config.azimuths_deg),
-        distance=config.distance if distance is None else distance,
-    )

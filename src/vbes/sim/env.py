@@ -277,11 +277,10 @@ class TabletopEnv(gym.Env):
         pos: np.ndarray,
         rot: np.ndarray,
         fingers: float,
-        quat: np.ndarray | None = None,
     ) -> None:
         """Set the mocap body so the grip site goes to ``pos`` with orientation ``rot``."""
         d.mocap_pos[scene.mocap] = pos - rot @ GRIP_OFFSET
-        d.mocap_quat[scene.mocap] = geometry.matrix_to_quat(rot) if quat is None else quat
+        d.mocap_quat[scene.mocap] = geometry.matrix_to_quat(rot)
         d.ctrl[scene.finger_actuators] = fingers * FINGER_RANGE
 
     # ------------------------------------------------------------------------ gym API
@@ -331,7 +330,6 @@ class TabletopEnv(gym.Env):
         self._goal = self._sample_goal(rng)
         self._goal32 = self._goal.astype(np.float32)
         m.site_pos[scene.goal_site] = self._goal
-        mujoco.mj_forward(m, d)
 
         self._episode_views = self.rig.draw(rng)
         for cam_id, cam in self._episode_views:
