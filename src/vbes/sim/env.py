@@ -328,7 +328,6 @@ class TabletopEnv(gym.Env):
                 break
         self._start_centroid = d.xipos[scene.object_body].copy()
         self._goal = self._sample_goal(rng)
-        self._goal32 = self._goal.astype(np.float32)
         m.site_pos[scene.goal_site] = self._goal
 
         self._episode_views = self.rig.draw(rng)
@@ -506,7 +505,7 @@ class TabletopEnv(gym.Env):
         obs: dict[str, Any] = {
             "observation": vec,
             "achieved_goal": v.centroid.astype(np.float32),
-            "desired_goal": self._goal32.copy(),
+            "desired_goal": self._goal.astype(np.float32),
         }
         if self.config.include_views:
             views = self.render_views()
