@@ -8,8 +8,6 @@ projected 3D box drawn in each), ``<task>/episode.mp4`` (overview camera, goal s
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -20,23 +18,10 @@ import numpy as np
 from tqdm import tqdm
 
 from vbes import geometry
+from vbes.files import atomic_write_bytes
 from vbes.sim import ENV_IDS
 from vbes.sim.render import View
 from vbes.sim.scripted import grasp_script, push_script
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write a file so readers see the old content or the whole new one, never a part."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 def depth_to_rgb(depth: np.ndarray, lo: float = 0.2, hi: float = 1.2) -> np.ndarray:
