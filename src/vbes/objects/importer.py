@@ -130,7 +130,7 @@ def normalise_mesh(mesh: trimesh.Trimesh, source: str, config: ImportConfig) -> 
 
 
 def _object_name(category: str, stem: str, taken: set[str]) -> str:
-    base = re.sub(r"[^A-Za-z0-9_.]+", "_", f"{category}-{stem}").strip("_")
+    base = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{category}-{stem}").strip("_")
     name, k = base, 1
     while name in taken:
         k += 1

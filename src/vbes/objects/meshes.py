@@ -26,6 +26,11 @@ class MeshError(ValueError):
 def check_mesh(mesh: trimesh.Trimesh, source: str) -> trimesh.Trimesh:
     """Repair what is repairable (duplicate vertices, degenerate faces, small holes, flipped
     normals) and raise :class:`MeshError` for what is not."""
+    with np.errstate(invalid="ignore", divide="ignore"):  # degenerate meshes are reported below
+        return _check_mesh(mesh, source)
+
+
+def _check_mesh(mesh: trimesh.Trimesh, source: str) -> trimesh.Trimesh:
     if len(mesh.faces) == 0 or len(mesh.vertices) < 4:
         raise MeshError(f"{source}: empty mesh (no faces)")
     if not np.all(np.isfinite(mesh.vertices)):

@@ -295,10 +295,16 @@ class TabletopEnv(gym.Env):
             obj = self.objects[obj]
         yaw = options.pop("object_yaw", None)
         xy = options.pop("object_xy", None)
+        tilt = options.pop("object_tilt", None)
         if options:
             raise ConfigError(
-                f"reset options.{next(iter(options))}: unknown option (known: object, object_xy, object_yaw)"
+                f"reset options.{next(iter(options))}: unknown option "
+                "(known: object, object_xy, object_yaw, object_tilt)"
             )
+        if tilt is not None:
+            tilt = np.asarray(tilt, dtype=np.float64)
+            if tilt.shape != (3, 3) or not geometry.is_rigid(geometry.make_transform(tilt, np.zeros(3))):
+                raise ConfigError("reset options.object_tilt: expected a 3 x 3 rotation matrix")
         self._load(obj)
         scene, m = self.scene, self.scene.model  # type: ignore[union-attr]
         d = self.data
@@ -315,7 +321,7 @@ class TabletopEnv(gym.Env):
         yaw = float(rng.uniform(0.0, 2 * math.pi)) if yaw is None else float(yaw)
         if xy is None:
             xy = self._table[:2] + rng.uniform(-0.5, 0.5, size=2) * task.object_area
-        rot = geometry.rot_z(yaw)
+        rot = geometry.rot_z(yaw) if tilt is None else geometry.rot_z(yaw) @ tilt
         lowest = float((scene.obj.hull_vertices @ rot.T)[:, 2].min())
         qadr = scene.object_qpos
         d.qpos[qadr : qadr + 3] = [xy[0], xy[1], self._table[2] - lowest + task.drop_height]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from vbes import geometry
@@ -30,7 +31,9 @@ def photograph(objects: list[ObjectModel], size: int = 160, check: SettleCheck |
             scene, d, _ = check.simulate(obj)
             centre = d.xipos[scene.object_body].copy()
             extent = float(obj.extents.max())
-            view = ViewSpec(azimuth_deg=60.0, elevation_deg=35.0, distance=1.6 * extent + 0.08, width=size, height=size)
+            view = ViewSpec(
+                azimuth_deg=325.0, elevation_deg=40.0, distance=1.4 * extent + 0.06, width=size, height=size
+            )
             view.lookat = (float(centre[0]), float(centre[1]), float(centre[2]))
             cam = CameraRig(CameraRigConfig(views=(view,), views_per_episode=1), check.scene.table_top_center).cameras[
                 0
@@ -38,6 +41,7 @@ def photograph(objects: list[ObjectModel], size: int = 160, check: SettleCheck |
             mid = int(scene.rig_cameras[0])
             scene.model.cam_pos[mid] = cam.world_T_cam[:3, 3]
             scene.model.cam_quat[mid] = geometry.opencv_to_mujoco_quat(cam.world_T_cam)
+            mujoco.mj_camlight(scene.model, d)
             if renderer is None:
                 renderer = MultiViewRenderer(scene.model)
             else:

@@ -1,0 +1,131 @@
+"""Mesh import: normalisation, rejection with reasons, round trip into catalogues and the env."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import trimesh
+
+from vbes.cli import main
+from vbes.config import ConfigError
+from vbes.objects.catalogue import CatalogueConfig, build_catalogue
+from vbes.objects.importer import ImportConfig, import_meshes, load_imported, read_manifest
+from vbes.sim import ENV_IDS
+from vbes.sim.settle import SettleCheck
+
+
+@pytest.fixture(scope="module")
+def mesh_dir(tmp_path_factory):
+    """A folder like a user's: two categories of good meshes in three formats, and broken files."""
+    root = tmp_path_factory.mktemp("meshes")
+    (root / "box").mkdir()
+    (root / "tube").mkdir()
+    trimesh.creation.box(extents=(60.0, 40.0, 30.0)).export(root / "box" / "brick_mm.stl")  # millimetres
+    trimesh.creation.box(extents=(0.12, 0.05, 0.03)).export(root / "box" / "slab.ply")
+    # ShapeNet style: y up, unit size; a tall cylinder along y
+    tube = trimesh.creation.cylinder(radius=0.1, height=0.9, sections=24)
+    tube.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
+    tube.export(root / "tube" / "tall.obj")
+    trimesh.creation.annulus(r_min=0.3, r_max=0.5, height=0.4).export(root / "tube" / "ring.glb")
+    # broken ones
+    (root / "tube" / "empty.obj").write_text("# nothing here\n")
+    (root / "tube" / "garbage.stl").write_bytes(b"\x00\x01 not a mesh at all" * 3)
+    (root / "tube" / "nan.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv nan 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    plane = trimesh.Trimesh(
+        [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 0]], [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]]
+    )
+    plane.export(root / "tube" / "flat.obj")
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.1)
+    keep = sphere.triangles_center[:, 2] > -0.02  # an open bowl-like surface with a large hole
+    trimesh.Trimesh(sphere.vertices, sphere.faces[keep]).export(root / "tube" / "open.obj")
+    return root
+
+
+@pytest.fixture(scope="module")
+def imported(mesh_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sets") / "mine"
+    return import_meshes(mesh_dir, out, ImportConfig(), validator=SettleCheck())
+
+
+def test_good_meshes_are_imported_normalised(imported):
+    names = {e["name"]: e for e in imported.accepted}
+    assert set(names) == {"box-brick_mm", "box-slab", "tube-tall", "tube-ring"}
+    objs = {o.name: o for o in load_imported(imported.out)}
+    brick = objs["box-brick_mm"]
+    # 60 mm file units -> 6 cm, then scaled up into the default 8-25 cm size range
+    assert brick.extents == pytest.approx([0.08, 0.08 * 40 / 60, 0.08 * 30 / 60], rel=1e-6)
+    assert names["box-brick_mm"]["scale"] == pytest.approx(0.08 / 60)
+    slab = objs["box-slab"]
+    assert slab.extents.max() == pytest.approx(0.12) and slab.extents[2] == pytest.approx(0.03)
+    for obj in objs.values():
+        assert obj.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-9)
+        assert np.allclose((obj.vertices.min(0) + obj.vertices.max(0))[:2] / 2, 0, atol=1e-9)
+    ring = objs["tube-ring"]
+    assert len(ring.collision) > 1  # concave: decomposed
+
+
+def test_up_axis_and_resting_face(mesh_dir, tmp_path):
+    # as +z the y-up cylinder lies on its side; declared +y it stands (and rests on its end)
+    lying = import_meshes(mesh_dir, tmp_path / "z", ImportConfig(rest="as-is"))
+    standing = import_meshes(mesh_dir, tmp_path / "y", ImportConfig(up_axis="+y"))
+    ext_lying = {o.name: o.extents for o in load_imported(lying.out)}["tube-tall"]
+    ext_standing = {o.name: o.extents for o in load_imported(standing.out)}["tube-tall"]
+    assert np.argmax(ext_lying) == 1 and np.argmax(ext_standing) == 2
+    assert ext_standing[2] == pytest.approx(0.25)  # 0.9 m file size clamps to the range top
+
+
+def test_broken_meshes_are_rejected_with_a_reason_naming_the_file(imported):
+    reasons = {r["source"].rsplit("/", 1)[-1]: r["reason"] for r in imported.rejected}
+    assert set(reasons) == {"empty.obj", "garbage.stl", "nan.obj", "flat.obj", "open.obj"}
+    for name, reason in reasons.items():
+        assert name in reason and "\n" not in reason
+    assert "empty mesh" in reasons["empty.obj"] or "unreadable" in reasons["empty.obj"]
+    assert "unreadable" in reasons["garbage.stl"] or "empty" in reasons["garbage.stl"]
+    assert "NaN" in reasons["nan.obj"]
+    assert "open surface" in reasons["open.obj"]
+    assert "zero volume" in reasons["flat.obj"] or "open surface" in reasons["flat.obj"]
+    manifest = json.loads((imported.out / "manifest.json").read_text())
+    assert len(manifest["rejected"]) == 5 and len(manifest["objects"]) == 4
+
+
+def test_imported_sets_join_catalogues_and_run_in_the_env(imported):
+    config = CatalogueConfig(
+        name="mixed", categories=("can",), objects=2, test_objects=1, imported=(str(imported.out),)
+    )
+    cat = build_catalogue(config, workers=1)
+    assert {o.category for o in cat.objects.values()} == {"can", "box", "tube"}
+    assert {cat.split[n] for n in cat.objects if cat.category_of[n] == "box"} == {"train", "test"}
+    obj, tilt = cat.instantiate(cat.configurations["test"][0])
+    env = gym.make(ENV_IDS["push"])
+    _, info = env.reset(seed=0, options={"object": obj, "object_tilt": tilt})
+    assert info["object"] == obj.name
+    env.close()
+
+
+def test_absurd_sizes_and_bad_options(mesh_dir, tmp_path):
+    tiny = tmp_path / "tiny"
+    tiny.mkdir()
+    trimesh.creation.box(extents=(1e-4, 1e-4, 1e-4)).export(tiny / "speck.stl")
+    report = import_meshes(tiny, tmp_path / "out", ImportConfig(units="m"))
+    assert report.accepted == [] and "absurd size" in report.rejected[0]["reason"]
+    with pytest.raises(ConfigError, match=r"import\.size_range"):
+        import_meshes(mesh_dir, tmp_path / "o2", ImportConfig(size_range=(0.3, 0.1)))
+    with pytest.raises(ConfigError, match="no mesh files"):
+        import_meshes(tmp_path / "out", tmp_path / "o3")
+    with pytest.raises(ConfigError, match=r"manifest\.json: missing"):
+        read_manifest(tmp_path)
+    (tmp_path / "manifest.json").write_text(json.dumps({"version": 1, "objects": [{"name": "a"}]}))
+    with pytest.raises(ConfigError, match=r"objects\[0\].category"):
+        read_manifest(tmp_path)
+
+
+def test_import_cli(mesh_dir, tmp_path, capsys):
+    assert main(["objects", "import", str(mesh_dir), "--out", str(tmp_path / "set"), "--no-validate"]) == 0
+    out = capsys.readouterr().out
+    assert "4 imported, 5 rejected" in out and "open surface" in out
+    assert main(["objects", "import", str(tmp_path / "nope"), "--out", str(tmp_path / "x")]) == 2
+    assert "not a folder" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
