@@ -282,5 +282,9 @@ def test_objects_cli_list_and_gallery(tmp_path, capsys):
     assert main(["objects", "gallery", "grasp-tiny", "--out", str(png), "--columns", "2", "--size", "64"]) == 0
     image = iio.imread(png)
     assert image.ndim == 3 and image.shape[0] > image.shape[1]  # six rows of two
+    assert main(["objects", "settle", "grasp-tiny"]) == 0
+    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[2:]}
+    assert set(rows) == {f"{c}/upright" for c in PRESETS["grasp-tiny"]().categories} | {"bus/side", "bottle/side"}
+    assert all(r[1] == "2" and r[2] == "0" for r in rows.values())  # two drops each, none failed
     assert main(["objects", "list", "nonsense"]) == 2
     assert "not a preset" in capsys.readouterr().err

@@ -122,6 +122,33 @@ def _cmd_objects_gallery(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_objects_settle(args: argparse.Namespace) -> int:
+    import numpy as np
+    from tqdm import tqdm
+
+    from vbes.objects.families import FAMILIES
+    from vbes.sim.settle import SettleCheck
+
+    check = SettleCheck()
+    for name in args.catalogues:
+        catalogue = _catalogue(name, args, progress=False)
+        rows: dict[str, list] = {}
+        for obj in tqdm(list(catalogue.objects.values()), desc=f"settle {name}", unit="obj"):
+            tilted = obj.category in FAMILIES and FAMILIES[obj.category].tilted
+            for pose in ("upright", "side") if tilted else ("upright",):
+                rows.setdefault(f"{obj.category}/{pose}", []).append(check.run(obj, pose))
+        print(f"catalogue {name}: drop {check.drop_height * 100:.0f} cm, limit {check.max_steps} control steps")
+        print(f"{'category/pose':<18} {'drops':>5} {'failed':>6}  settled step median/max  penetration max mm")
+        for key in sorted(rows):
+            res = rows[key]
+            steps = [r.settled_step for r in res if r.settled_step is not None] or [0]
+            print(
+                f"{key:<18} {len(res):>5} {sum(r.reason is not None for r in res):>6}  "
+                f"{np.median(steps):>13.0f}/{max(steps):<10} {max(r.max_penetration for r in res) * 1000:>10.2f}"
+            )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vbes",
@@ -161,30 +188,46 @@ def build_parser() -> argparse.ArgumentParser:
     catalogue_help = "catalogue presets (grasp-tiny/small/paper, push-tiny/small/paper) or JSON config files"
     workers_help = "parallel build processes (default: all cores)"
 
-    lst = obj_sub.add_parser(
+    def catalogue_command(name: str, func, nargs: str, default=None, **texts: str) -> argparse.ArgumentParser:
+        cmd = obj_sub.add_parser(name, **texts)
+        cmd.add_argument("catalogues", nargs=nargs, default=default, help=catalogue_help)
+        cmd.add_argument("--workers", type=int, default=None, help=workers_help)
+        cmd.set_defaults(func=func)
+        return cmd
+
+    lst = catalogue_command(
         "list",
+        _cmd_objects_list,
+        "*",
+        ["grasp-small", "push-small"],
         help="per-category statistics of catalogues (builds them if needed)",
         description="Print, per category: train/test/rejected counts, base and scaled size range, "
         "whether the objects are concave (decomposed into several pieces), mean solidity (volume / "
         "hull volume) and collision pieces. Builds and validates objects not in the cache yet.",
     )
-    lst.add_argument("catalogues", nargs="*", default=["grasp-small", "push-small"], help=catalogue_help)
     lst.add_argument("--families", action="store_true", help="list the procedural families instead")
-    lst.add_argument("--workers", type=int, default=None, help=workers_help)
-    lst.set_defaults(func=_cmd_objects_list)
 
-    build = obj_sub.add_parser(
+    build = catalogue_command(
         "build",
+        _cmd_objects_build,
+        "+",
         help="generate, decompose and settle-check every object of catalogues; time it",
         description="Build catalogues: generate meshes, convex-decompose them (cached by content "
         "hash), drop every object from 10 cm and check it settles (cached too), split by instance "
         "and draw configurations. Writes <out>/<name>/catalogue.json.",
     )
-    build.add_argument("catalogues", nargs="+", help=catalogue_help)
-    build.add_argument("--workers", type=int, default=None, help=workers_help)
     build.add_argument("--out", default="runs/objects", help="summary folder (default: runs/objects)")
     build.add_argument("--no-validate", action="store_true", help="skip the settle check")
-    build.set_defaults(func=_cmd_objects_build)
+
+    catalogue_command(
+        "settle",
+        _cmd_objects_settle,
+        "+",
+        help="drop every accepted object again and print settle statistics per category",
+        description="Re-run the settle check (drop from 10 cm, at most 100 control steps) on every "
+        "accepted object and rest pose; print per category and pose the number of drops, failures, "
+        "the control step at which objects came to rest and the deepest table contact.",
+    )
 
     imp = obj_sub.add_parser(
         "import",

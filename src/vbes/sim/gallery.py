@@ -32,7 +32,7 @@ def photograph(objects: list[ObjectModel], size: int = 160, check: SettleCheck |
             centre = d.xipos[scene.object_body].copy()
             extent = float(obj.extents.max())
             view = ViewSpec(
-                azimuth_deg=325.0, elevation_deg=40.0, distance=1.4 * extent + 0.06, width=size, height=size
+                azimuth_deg=325.0, elevation_deg=40.0, distance=2.0 * extent + 0.05, width=size, height=size
             )
             view.lookat = (float(centre[0]), float(centre[1]), float(centre[2]))
             cam = CameraRig(CameraRigConfig(views=(view,), views_per_episode=1), check.scene.table_top_center).cameras[
