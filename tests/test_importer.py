@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from helpers import inside_pieces
 from vbes.cli import main
 from vbes.config import ConfigError
 from vbes.objects.catalogue import CatalogueConfig, build_catalogue
@@ -52,7 +53,8 @@ def imported(mesh_dir, tmp_path_factory):
 
 def test_good_meshes_are_imported_normalised(imported):
     names = {e["name"]: e for e in imported.accepted}
-    assert set(names) == {"box-brick_mm", "box-slab", "tube-tall", "tube-ring"}
+    assert set(names) == {"box-brick_mm", "box-slab", "tube-tall", "tube-ring", "tube-open"}
+    assert names["tube-open"]["remeshed"] and not names["tube-ring"]["remeshed"]
     objs = {o.name: o for o in load_imported(imported.out)}
     brick = objs["box-brick_mm"]
     # 60 mm file units -> 6 cm, then scaled up into the default 8-25 cm size range
@@ -61,10 +63,19 @@ def test_good_meshes_are_imported_normalised(imported):
     slab = objs["box-slab"]
     assert slab.extents.max() == pytest.approx(0.12) and slab.extents[2] == pytest.approx(0.03)
     for obj in objs.values():
-        assert obj.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-9)
+        if obj.name != "tube-open":  # remeshed: its collision solid rests on z = 0 (below)
+            assert obj.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-9)
         assert np.allclose((obj.vertices.min(0) + obj.vertices.max(0))[:2] / 2, 0, atol=1e-9)
     ring = objs["tube-ring"]
     assert len(ring.collision) > 1  # concave: decomposed
+    # the open hemisphere is closed by remeshing for collision but drawn as it was: a shell
+    # whose cavity stays empty, resting on the table with its collision pieces
+    shell = objs["tube-open"]
+    assert len(shell.faces) == 198 and len(shell.collision) > 1
+    lowest = min(v[:, 2].min() for v, _ in shell.collision)
+    assert lowest == pytest.approx(0.0, abs=1e-7)
+    cavity = np.array([[0.0, 0.0, shell.extents[2] * 0.8]])
+    assert not inside_pieces(shell, cavity)[0]
 
 
 def test_up_axis_and_resting_face(mesh_dir, tmp_path):
@@ -79,16 +90,21 @@ def test_up_axis_and_resting_face(mesh_dir, tmp_path):
 
 def test_broken_meshes_are_rejected_with_a_reason_naming_the_file(imported):
     reasons = {r["source"].rsplit("/", 1)[-1]: r["reason"] for r in imported.rejected}
-    assert set(reasons) == {"empty.obj", "garbage.stl", "nan.obj", "flat.obj", "open.obj"}
+    assert set(reasons) == {"empty.obj", "garbage.stl", "nan.obj", "flat.obj"}
     for name, reason in reasons.items():
         assert name in reason and "\n" not in reason
     assert "empty mesh" in reasons["empty.obj"] or "unreadable" in reasons["empty.obj"]
     assert "unreadable" in reasons["garbage.stl"] or "empty" in reasons["garbage.stl"]
     assert "NaN" in reasons["nan.obj"]
-    assert "open surface" in reasons["open.obj"]
-    assert "zero volume" in reasons["flat.obj"] or "open surface" in reasons["flat.obj"]
+    assert "zero volume" in reasons["flat.obj"]
     manifest = json.loads((imported.out / "manifest.json").read_text())
-    assert len(manifest["rejected"]) == 5 and len(manifest["objects"]) == 4
+    assert len(manifest["rejected"]) == 4 and len(manifest["objects"]) == 5
+
+
+def test_open_meshes_are_rejected_when_remeshing_is_off(mesh_dir, tmp_path):
+    report = import_meshes(mesh_dir, tmp_path / "strict", ImportConfig(remesh_open=False))
+    reasons = {r["source"].rsplit("/", 1)[-1]: r["reason"] for r in report.rejected}
+    assert "open surface" in reasons["open.obj"] and "open.obj" in reasons["open.obj"]
 
 
 def test_imported_sets_join_catalogues_and_run_in_the_env(imported):
@@ -125,7 +141,7 @@ def test_absurd_sizes_and_bad_options(mesh_dir, tmp_path):
 def test_import_cli(mesh_dir, tmp_path, capsys):
     assert main(["objects", "import", str(mesh_dir), "--out", str(tmp_path / "set"), "--no-validate"]) == 0
     out = capsys.readouterr().out
-    assert "4 imported, 5 rejected" in out and "open surface" in out
+    assert "5 imported, 4 rejected" in out and "NaN" in out
     assert main(["objects", "import", str(tmp_path / "nope"), "--out", str(tmp_path / "x")]) == 2
     assert "not a folder" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

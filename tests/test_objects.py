@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from helpers import inside_pieces
 from vbes.config import ConfigError
 from vbes.objects import collision
 from vbes.objects.catalogue import (
@@ -21,16 +22,6 @@ from vbes.objects.catalogue import (
 from vbes.objects.families import FAMILIES
 from vbes.objects.model import ObjectModel, primitive_object
 from vbes.sim.settle import SettleCheck
-
-
-def _inside_pieces(obj: ObjectModel, points: np.ndarray) -> np.ndarray:
-    """Points inside any convex collision piece (independent of MuJoCo: hull half-spaces)."""
-    inside = np.zeros(len(points), dtype=bool)
-    for v, f in obj.collision:
-        hull = trimesh.Trimesh(v, f).convex_hull
-        normals, offsets = hull.face_normals, np.einsum("ij,ij->i", hull.face_normals, hull.triangles[:, 0])
-        inside |= np.all(points @ normals.T - offsets <= 1e-6, axis=1)
-    return inside
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +60,7 @@ def test_hollow_categories_are_hollow_in_the_collision_model(instances, category
         mesh = trimesh.Trimesh(obj.vertices, obj.faces)
         assert mesh.convex_hull.contains(point)[0], obj.name
         assert not mesh.contains(point)[0], obj.name
-        assert not _inside_pieces(obj, point)[0], f"{obj.name}: collision fills the cavity"
+        assert not inside_pieces(obj, point)[0], f"{obj.name}: collision fills the cavity"
         assert len(obj.collision) > 1
 
 
@@ -82,7 +73,7 @@ def test_collision_pieces_cover_the_solid_and_leave_the_cavities(instances):
         pts = rng.uniform(lo, hi, size=(4000, 3))
         solid = mesh.contains(pts)
         in_hull = mesh.convex_hull.contains(pts)
-        covered = _inside_pieces(obj, pts)
+        covered = inside_pieces(obj, pts)
         assert covered[solid].mean() > 0.9, f"{cat}: pieces miss the solid"
         empty = in_hull & ~solid
         assert covered[empty].mean() < 0.35, f"{cat}: pieces fill {covered[empty].mean():.0%} of the hull's empty space"
@@ -280,10 +271,13 @@ def test_objects_cli_list_and_gallery(tmp_path, capsys):
     assert len(capsys.readouterr().out.strip().splitlines()) == len(FAMILIES)
     png = tmp_path / "g.png"
     assert main(["objects", "gallery", "grasp-tiny", "--out", str(png), "--columns", "2", "--size", "64"]) == 0
+    assert "gallery:" in capsys.readouterr().out
     image = iio.imread(png)
     assert image.ndim == 3 and image.shape[0] > image.shape[1]  # six rows of two
     assert main(["objects", "settle", "grasp-tiny"]) == 0
-    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[2:]}
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("catalogue grasp-tiny") and lines[1].startswith("category/pose")
+    rows = {line.split()[0]: line.split() for line in lines[2:]}
     assert set(rows) == {f"{c}/upright" for c in PRESETS["grasp-tiny"]().categories} | {"bus/side", "bottle/side"}
     assert all(r[1] == "2" and r[2] == "0" for r in rows.values())  # two drops each, none failed
     assert main(["objects", "list", "nonsense"]) == 2

@@ -98,6 +98,7 @@ def _cmd_objects_import(args: argparse.Namespace) -> int:
         rest=args.rest,
         size_range=tuple(args.size_range),
         root_category=args.category,
+        remesh_open=not args.no_remesh,
     )
     validator = None if args.no_validate else SettleCheck()
     report = import_meshes(Path(args.dir), Path(args.out), config, validator)
@@ -149,6 +150,13 @@ def _cmd_objects_settle(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_objects(args: argparse.Namespace) -> int:
+    from vbes.bench.objects import bench_objects, format_timing
+
+    print(format_timing(bench_objects(tuple(args.catalogues), args.workers)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vbes",
@@ -182,6 +190,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--renders", type=int, default=30, help="observations per round (default: 30)")
     sim.add_argument("--rounds", type=int, default=5, help="alternating rounds (default: 5)")
     sim.set_defaults(func=_cmd_bench_sim)
+    bobj = bench_sub.add_parser(
+        "objects",
+        help="catalogue build from an empty cache vs the same build from the cache",
+        description="Build catalogues (generate, CoACD-decompose, settle-check) into a fresh temporary "
+        "cache, then build them again from it; prints both times and their ratio.",
+    )
+    bobj.add_argument("catalogues", nargs="*", default=["grasp-small", "push-small"], help="catalogue presets")
+    bobj.add_argument("--workers", type=int, default=2, help="build processes (default: 2)")
+    bobj.set_defaults(func=_cmd_bench_objects)
 
     objects = sub.add_parser("objects", help="object catalogues: list, build, import meshes, gallery")
     obj_sub = objects.add_subparsers(dest="objects", required=True, metavar="ACTION")
@@ -254,6 +271,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--size-range", nargs=2, type=float, default=[0.08, 0.25], metavar=("LO", "HI"), help="largest extent, metres"
     )
     imp.add_argument("--category", default="misc", help="category of files directly in DIR (default: misc)")
+    imp.add_argument(
+        "--no-remesh",
+        action="store_true",
+        help="reject open or self-intersecting meshes instead of closing them by voxel remeshing",
+    )
     imp.add_argument("--no-validate", action="store_true", help="skip the settle check")
     imp.set_defaults(func=_cmd_objects_import)
 

@@ -27,7 +27,7 @@ import trimesh
 from vbes.config import ConfigError, require
 from vbes.files import atomic_write_bytes
 from vbes.objects.collision import DecompositionConfig, pack_pieces, unpack_pieces
-from vbes.objects.meshes import MAX_SIZE, MIN_SIZE, MeshError, check_mesh, load_mesh_file, to_object
+from vbes.objects.meshes import MAX_SIZE, MIN_SIZE, CheckedMesh, MeshError, check_mesh, load_mesh_file, to_object
 from vbes.objects.model import ObjectModel
 
 MESH_SUFFIXES = (".obj", ".stl", ".glb", ".gltf", ".ply", ".off")
@@ -61,6 +61,9 @@ class ImportConfig:
     """Largest extent (metres) after import: smaller meshes are scaled up to the low end, larger
     down to the high end."""
     root_category: str = "misc"
+    remesh_open: bool = True
+    """Close open or self-intersecting meshes (most ShapeNet and scan meshes) by voxel remeshing
+    for collision; the original surface is kept for drawing. Off: such meshes are rejected."""
     decomposition: DecompositionConfig = field(default_factory=DecompositionConfig)
 
     def validate(self) -> None:
@@ -98,35 +101,36 @@ def _unit_scale(extent: float, units: str) -> float:
     return 1.0
 
 
-def _rest_pose(mesh: trimesh.Trimesh, rest: str) -> trimesh.Trimesh:
+def _rest_pose(mesh: trimesh.Trimesh, rest: str) -> np.ndarray:
+    """4 x 4 rotation onto the chosen resting face (identity for ``as-is``)."""
     if rest == "as-is":
-        return mesh
+        return np.eye(4)
     transforms, probs = trimesh.poses.compute_stable_poses(mesh.convex_hull, n_samples=1, threshold=0.0)
     if len(transforms) == 0:
-        return mesh
+        return np.eye(4)
     # nearest-stable: the pose that keeps the mesh's +z closest to up
     scores = probs if rest == "most-stable" else [t[2, 2] for t in transforms]
-    k = int(np.argmax(scores))
-    out = mesh.copy()
-    out.apply_transform(transforms[k])
-    return out
+    pose = np.array(transforms[int(np.argmax(scores))], dtype=np.float64)
+    pose[:3, 3] = 0.0  # rotation only; the object is placed on the table afterwards
+    return pose
 
 
-def normalise_mesh(mesh: trimesh.Trimesh, source: str, config: ImportConfig) -> tuple[trimesh.Trimesh, float]:
+def normalise_mesh(mesh: trimesh.Trimesh, source: str, config: ImportConfig) -> tuple[CheckedMesh, float]:
     """Checked mesh in metres, upright on a resting face, sized into ``size_range``; and the
     overall scale applied to the file's coordinates."""
-    mesh = check_mesh(mesh, source)
-    unit = _unit_scale(float(mesh.extents.max()), config.units)
-    size = float(mesh.extents.max()) * unit
+    checked = check_mesh(mesh, source, remesh=config.remesh_open)
+    unit = _unit_scale(float(checked.visual.extents.max()), config.units)
+    size = float(checked.visual.extents.max()) * unit
     if not MIN_SIZE <= size <= MAX_SIZE:
         raise MeshError(f"{source}: absurd size {size:.3g} m after unit conversion (x{unit:g}); set --units")
-    mesh = mesh.copy()
-    mesh.apply_transform(np.block([[_AXES[config.up_axis], np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))
-    mesh = _rest_pose(mesh, config.rest)
+    up = np.eye(4)
+    up[:3, :3] = _AXES[config.up_axis]
+    checked.apply_transform(up)
+    checked.apply_transform(_rest_pose(checked.solid, config.rest))
     lo, hi = config.size_range
     fit = float(np.clip(size, lo, hi)) / size
-    mesh.apply_scale(unit * fit)
-    return mesh, unit * fit
+    checked.apply_transform(np.diag([unit * fit] * 3 + [1.0]))
+    return checked, unit * fit
 
 
 def _object_name(category: str, stem: str, taken: set[str]) -> str:
@@ -194,6 +198,7 @@ def import_meshes(src: Path, out: Path, config: ImportConfig | None = None, vali
                     "scale": scale,
                     "size_m": float(obj.extents.max()),
                     "pieces": len(obj.collision),
+                    "remeshed": mesh.remeshed,
                 }
             )
         manifest = {

@@ -7,6 +7,7 @@ vertices, a closed surface with volume, a sane size, the object frame of
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -17,20 +18,54 @@ from vbes.objects.model import ObjectModel
 
 MIN_SIZE = 0.005  # metres: smaller than this (after unit normalisation) is absurd for tabletop objects
 MAX_SIZE = 5.0
+REMESH_DIVISIONS = 48  # voxels along the largest extent when closing an open mesh
 
 
 class MeshError(ValueError):
     """A mesh that cannot become an object; the message names the source and the reason."""
 
 
-def check_mesh(mesh: trimesh.Trimesh, source: str) -> trimesh.Trimesh:
+@dataclass
+class CheckedMesh:
+    """A mesh that passed :func:`check_mesh`: what is drawn, and the closed solid that
+    collides (the same mesh unless an open or self-intersecting one had to be remeshed)."""
+
+    visual: trimesh.Trimesh
+    solid: trimesh.Trimesh
+    remeshed: bool = False
+
+    def apply_transform(self, matrix: np.ndarray) -> None:
+        self.visual.apply_transform(matrix)
+        if self.solid is not self.visual:
+            self.solid.apply_transform(matrix)
+
+    def rest_on_table(self) -> None:
+        """Translate so the lowest point is at z = 0 and the x-y bounding box is centred on 0."""
+        lo, hi = self.visual.bounds
+        floor = min(lo[2], self.solid.bounds[0][2])  # the collision solid is what touches the table
+        self.apply_transform(
+            trimesh.transformations.translation_matrix([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -floor])
+        )
+
+
+def check_mesh(mesh: trimesh.Trimesh, source: str, remesh: bool = False) -> CheckedMesh:
     """Repair what is repairable (duplicate vertices, degenerate faces, small holes, flipped
-    normals) and raise :class:`MeshError` for what is not."""
+    normals; with ``remesh``, open or self-intersecting surfaces through :func:`voxel_remesh`)
+    and raise :class:`MeshError` for what is not."""
     with np.errstate(invalid="ignore", divide="ignore"):  # degenerate meshes are reported below
-        return _check_mesh(mesh, source)
+        return _check_mesh(mesh, source, remesh)
 
 
-def _check_mesh(mesh: trimesh.Trimesh, source: str) -> trimesh.Trimesh:
+def voxel_remesh(mesh: trimesh.Trimesh, divisions: int = REMESH_DIVISIONS) -> trimesh.Trimesh:
+    """A closed proxy of a surface: voxelise it, fill the enclosed interior, run marching cubes.
+    Cavities open to the outside (a mug's inside) stay empty; walls get at least one voxel."""
+    grid = mesh.voxelized(float(mesh.extents.max()) / divisions).fill()
+    solid = grid.marching_cubes
+    solid.apply_transform(grid.transform)
+    return solid
+
+
+def _check_mesh(mesh: trimesh.Trimesh, source: str, remesh: bool) -> CheckedMesh:
     if len(mesh.faces) == 0 or len(mesh.vertices) < 4:
         raise MeshError(f"{source}: empty mesh (no faces)")
     if not np.all(np.isfinite(mesh.vertices)):
@@ -42,36 +77,35 @@ def _check_mesh(mesh: trimesh.Trimesh, source: str) -> trimesh.Trimesh:
     mesh.remove_unreferenced_vertices()
     if len(mesh.faces) < 4:
         raise MeshError(f"{source}: fewer than 4 faces after removing degenerate ones")
+    extents = mesh.extents
+    if extents.max() <= 0 or extents.min() < 1e-3 * extents.max():
+        raise MeshError(f"{source}: zero volume (flat: thickness {extents.min():.3g} vs size {extents.max():.3g})")
     if not mesh.is_watertight:
         trimesh.repair.fill_holes(mesh)
+    problem = None
     if not mesh.is_watertight:
-        raise MeshError(
-            f"{source}: open surface ({len(mesh.faces)} faces, holes remain after repair); "
-            "a closed mesh is needed for volume and collision"
-        )
-    trimesh.repair.fix_normals(mesh)
-    if mesh.volume < 0:
-        mesh.invert()
-    extents = mesh.extents
-    if extents.max() <= 0 or mesh.volume <= 1e-6 * extents.max() ** 3:
+        problem = f"open surface ({len(mesh.faces)} faces, holes remain after repair)"
+    else:
+        trimesh.repair.fix_normals(mesh)
+        if mesh.volume < 0:
+            mesh.invert()
+        if not mesh.is_volume:
+            problem = "self-intersecting or inconsistently wound"
+    if problem is None:
+        solid, remeshed = mesh, False
+    elif not remesh:
+        raise MeshError(f"{source}: {problem}; a closed mesh is needed for volume and collision (try remeshing)")
+    else:
+        solid, remeshed = voxel_remesh(mesh), True
+        if not (solid.is_watertight and solid.is_volume):
+            raise MeshError(f"{source}: {problem}, and remeshing did not close it")
+    if solid.volume <= 1e-6 * float(solid.extents.max()) ** 3:
         raise MeshError(f"{source}: zero volume (flat or degenerate mesh)")
-    if extents.min() < 1e-3 * extents.max():
-        raise MeshError(f"{source}: zero volume (thickness {extents.min():.3g} vs size {extents.max():.3g})")
-    if not mesh.is_volume:
-        raise MeshError(f"{source}: self-intersecting or inconsistently wound beyond repair")
-    return mesh
-
-
-def rest_on_table(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """Translate so the lowest vertex is at z = 0 and the x-y bounding box is centred on 0."""
-    lo, hi = mesh.bounds
-    mesh = mesh.copy()
-    mesh.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
-    return mesh
+    return CheckedMesh(mesh, solid, remeshed)
 
 
 def to_object(
-    mesh: trimesh.Trimesh,
+    mesh: trimesh.Trimesh | CheckedMesh,
     name: str,
     category: str,
     rgba: tuple[float, float, float, float],
@@ -80,17 +114,18 @@ def to_object(
     mass: float = 0.2,
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001),
 ) -> ObjectModel:
-    """Check, rest on the table and decompose ``mesh`` into an ObjectModel."""
-    mesh = rest_on_table(check_mesh(mesh, source))
+    """Check (unless already checked), rest on the table and decompose into an ObjectModel."""
+    checked = mesh if isinstance(mesh, CheckedMesh) else check_mesh(mesh, source)
+    checked.rest_on_table()
     try:
-        pieces = decompose(np.asarray(mesh.vertices), np.asarray(mesh.faces), decomposition)
+        pieces = decompose(np.asarray(checked.solid.vertices), np.asarray(checked.solid.faces), decomposition)
     except ValueError as err:
         raise MeshError(f"{source}: {err}") from None
     return ObjectModel(
         name=name,
         category=category,
-        vertices=np.asarray(mesh.vertices),
-        faces=np.asarray(mesh.faces),
+        vertices=np.asarray(checked.visual.vertices),
+        faces=np.asarray(checked.visual.faces),
         collision=pieces,
         mass=mass,
         friction=friction,
