@@ -223,7 +223,7 @@ def procedural_object(
     rng = _instance_rng(seed, category, index)
     mesh, _ = family.generate(rng)
     shade = rng.uniform(0.8, 1.1)
-    rgb = np.clip(np.asarray(family.rgba) * shade + rng.uniform(-0.06, 0.06, 3), 0.02, 1.0)
+    rgb = np.clip(np.asarray(family.rgba) * shade + rng.uniform(-0.1, 0.1, 3), 0.02, 1.0)
     return to_object(
         mesh,
         name=f"{category}-s{seed}-{index:03d}",

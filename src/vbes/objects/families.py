@@ -33,7 +33,8 @@ class Family:
     name: str
     generate: Generator
     rgba: tuple[float, float, float]
-    """Base colour; instances vary its brightness and hue a little."""
+    """Base colour; instances vary its brightness and hue. Kept away from the white table so
+    that objects stand out in RGB as well as in depth."""
     tilted: bool = False
     """Also placed lying on its side in configurations (the authors' tilted bus and bottle)."""
 
@@ -369,7 +370,7 @@ FAMILIES: dict[str, Family] = {
     f.name: f
     for f in (
         Family("basket", basket, (0.62, 0.45, 0.25)),
-        Family("bowl", bowl, (0.85, 0.85, 0.8)),
+        Family("bowl", bowl, (0.85, 0.5, 0.3)),
         Family("bottle", bottle, (0.2, 0.55, 0.35), tilted=True),
         Family("bus", bus, (0.95, 0.75, 0.1), tilted=True),
         Family("camera", camera, (0.2, 0.2, 0.22)),
@@ -378,8 +379,8 @@ FAMILIES: dict[str, Family] = {
         Family("car", car, (0.2, 0.45, 0.85)),
         Family("earphone", earphone, (0.35, 0.35, 0.4)),
         Family("keyboard", keyboard, (0.55, 0.55, 0.6)),
-        Family("knife", knife, (0.7, 0.72, 0.75)),
+        Family("knife", knife, (0.45, 0.47, 0.52)),
         Family("mug", mug, (0.9, 0.9, 0.95)),
-        Family("plate", plate, (0.95, 0.95, 0.9)),
+        Family("plate", plate, (0.35, 0.55, 0.85)),
     )
 }

@@ -78,7 +78,7 @@ def gallery(rows: dict[str, list[ObjectModel]], out: Path, columns: int = 8, siz
         axes[r][0].set_ylabel(cat, fontsize=11, rotation=0, ha="right", va="center")
     if title:
         fig.suptitle(title, fontsize=12)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.5 / fig.get_figheight()) if title else None)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
