@@ -157,6 +157,35 @@ def _cmd_bench_objects(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_library_evaluate(args: argparse.Namespace) -> int:
+    from vbes.behaviors.evaluate import evaluate_library, format_summary, library_spec, write_results
+
+    spec = library_spec(args.library)
+    result = evaluate_library(spec, args.catalogue, args.split, args.seeds, args.workers, args.max_configurations)
+    out = Path(args.out) / f"{spec.name}-{Path(args.catalogue).stem}-{args.split}"
+    paths = write_results(result, out, f"{spec.name} on {args.catalogue} ({args.split}, {args.seeds} seed(s))")
+    print(format_summary(result.summary()))
+    print(f"results: {paths['csv']}, {paths['summary']}, {paths['heatmap']}")
+    return 0
+
+
+def _cmd_library_show(args: argparse.Namespace) -> int:
+    from vbes.behaviors.base import build_library, kinds
+    from vbes.behaviors.evaluate import LIBRARIES, library_spec
+
+    if args.library is None:
+        print("libraries: " + ", ".join(LIBRARIES))
+        print("behavior kinds: " + ", ".join(f"{k} ({c.task})" for k, c in sorted(kinds().items())))
+        return 0
+    spec = library_spec(args.library)
+    for b in build_library(spec):
+        print(f"{b.name:<22} {b.kind:<14} {b.spec().params}")
+    if args.save:
+        spec.save(Path(args.save))
+        print(f"saved: {args.save}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vbes",
@@ -292,6 +321,33 @@ def build_parser() -> argparse.ArgumentParser:
     gal.add_argument("--split", choices=["all", "train", "test"], default="all", help="which objects")
     gal.add_argument("--workers", type=int, default=None, help=workers_help)
     gal.set_defaults(func=_cmd_objects_gallery)
+    library = sub.add_parser("library", help="behavior libraries: show, save and evaluate them")
+    lib_sub = library.add_subparsers(dest="library_cmd", required=True, metavar="ACTION")
+    show = lib_sub.add_parser(
+        "show",
+        help="list built-in libraries and behavior kinds, or the members of one library",
+        description="Without LIBRARY: the built-in libraries and all registered behavior kinds. With "
+        "LIBRARY (a built-in name or a saved JSON spec): its behaviors and their parameters.",
+    )
+    show.add_argument("library", nargs="?", default=None, help="built-in library name or JSON spec")
+    show.add_argument("--save", default=None, help="write the library spec as JSON to this file")
+    show.set_defaults(func=_cmd_library_show)
+    ev = lib_sub.add_parser(
+        "evaluate",
+        help="run every behavior on every configuration; success matrix CSV, summary, heatmap",
+        description="Run every behavior of LIBRARY on every configuration of a catalogue split over "
+        "--seeds seeds (the same start and goal for every behavior), in --workers processes. Writes "
+        "success.csv, summary.json (rates with 95%% intervals, oracle, best single, best per "
+        "category) and heatmap.png (behavior x category) under --out.",
+    )
+    ev.add_argument("library", help="built-in library (grasp-30, push-scripted) or JSON spec")
+    ev.add_argument("--catalogue", default="grasp-small", help="object catalogue preset or JSON (default: grasp-small)")
+    ev.add_argument("--split", choices=["train", "test"], default="train", help="configurations to use")
+    ev.add_argument("--seeds", type=int, default=1, help="episodes per configuration and behavior (default: 1)")
+    ev.add_argument("--workers", type=int, default=2, help="processes (default: 2)")
+    ev.add_argument("--max-configurations", type=int, default=None, help="use only the first N configurations")
+    ev.add_argument("--out", default="runs/library", help="output folder (default: runs/library)")
+    ev.set_defaults(func=_cmd_library_evaluate)
     return parser
 
 

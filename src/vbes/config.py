@@ -52,6 +52,10 @@ def _check(path: str, value: Any, hint: Any) -> Any:
             inner = args[0] if args else Any
             items = [_check(f"{path}[{i}]", v, inner) for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: expected a mapping, got {value!r}")
+        return dict(value)
     if dataclasses.is_dataclass(hint):
         if isinstance(value, hint):
             return value

@@ -11,11 +11,11 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from vbes.sim.env import AbstractState, TabletopEnv
+from vbes.sim.env import AbstractState, ControlConfig, TabletopEnv
 
 
-def servo_action(
-    env: TabletopEnv,
+def pose_action(
+    control: ControlConfig,
     state: AbstractState,
     pos: np.ndarray,
     yaw: float = 0.0,
@@ -24,21 +24,26 @@ def servo_action(
     fingers: float = 1.0,
     max_step: float | None = None,
 ) -> np.ndarray:
-    """Action that moves the grip site toward ``pos`` (at most ``max_step``, default the env's
-    ``max_dpos``, per axis) with the gripper at (yaw, elevation, roll) and the fingers at
-    ``fingers`` (1 open, 0 closed)."""
-    ctl = env.config.control
-    limit = ctl.max_dpos if max_step is None else min(max_step, ctl.max_dpos)
-    delta = np.clip(np.asarray(pos) - state.grip_pos, -limit, limit) / ctl.max_dpos
+    """Action, under ``control``, that moves the grip site toward ``pos`` (at most ``max_step``,
+    default ``control.max_dpos``, per axis) with the gripper at (yaw, elevation, roll) and
+    the fingers at ``fingers`` (1 open, 0 closed). The one place that maps end-effector
+    targets to env actions, so behaviors stay independent of the action layout."""
+    limit = control.max_dpos if max_step is None else min(max_step, control.max_dpos)
+    delta = np.clip(np.asarray(pos) - state.grip_pos, -limit, limit) / control.max_dpos
     finger_cmd = 2.0 * fingers - 1.0
-    if ctl.orientation == "fixed":
+    if control.orientation == "fixed":
         return np.array([*delta, finger_cmd], dtype=np.float32)
-    if ctl.orientation == "absolute":
+    if control.orientation == "absolute":
         wrapped = (yaw + math.pi) % (2 * math.pi) - math.pi
         wrapped_roll = (roll + math.pi) % (2 * math.pi) - math.pi
         angles = [wrapped / math.pi, elevation / (math.pi / 4) - 1.0, wrapped_roll / math.pi]
         return np.array([*delta, *angles, finger_cmd], dtype=np.float32)
-    raise ValueError("servo_action: delta orientation control is not supported by this helper")
+    raise ValueError("pose_action: delta orientation control is not supported by this helper")
+
+
+def servo_action(env: TabletopEnv, state: AbstractState, pos: np.ndarray, *args: float, **kwargs: float) -> np.ndarray:
+    """:func:`pose_action` with the env's control settings."""
+    return pose_action(env.config.control, state, pos, *args, **kwargs)
 
 
 def grasp_script(env: TabletopEnv, hold_steps: int = 100) -> Iterator[np.ndarray]:

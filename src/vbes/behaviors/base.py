@@ -1,0 +1,159 @@
+"""The behavior interface, the registry of behavior kinds, and declarative library specs.
+
+A *behavior* acts on the abstract state only (object box and centroid, gripper pose,
+fingers, goal), never on pixels, and commands end-effector targets through the env's control
+interface (:func:`vbes.sim.scripted.pose_action`), so it does not depend on a robot model.
+
+A *kind* is a behavior class registered by name (``@register("grasp")``); its parameters are
+a typed dataclass. A *library spec* is a versioned list of (name, kind, parameters), saved
+as JSON; :func:`build_library` turns it into behavior instances. Users add kinds from their
+own code with the decorator, or from an installed package through the ``vbes.behaviors``
+entry-point group (each entry point names a module that registers its kinds on import).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from vbes.config import ConfigError, from_dict, to_dict
+from vbes.files import atomic_write_bytes
+from vbes.sim.env import AbstractState, ControlConfig
+
+SPEC_VERSION = 1
+
+
+class Behavior(ABC):
+    """One member of a library: reset on an episode's first state, then one action per step."""
+
+    kind: ClassVar[str]
+    Params: ClassVar[type]
+    """Dataclass of this kind's parameters."""
+    task: ClassVar[str] = "any"
+    """Task the kind is made for (``grasp``, ``push`` or ``any``)."""
+
+    def __init__(self, name: str, params: Any) -> None:
+        self.name = name
+        self.params = params
+
+    @abstractmethod
+    def reset(self, state: AbstractState, control: ControlConfig) -> None:
+        """Start an episode from ``state`` (its ``goal`` included) under ``control``."""
+
+    @abstractmethod
+    def act(self, state: AbstractState) -> np.ndarray:
+        """The action for this step."""
+
+    @property
+    def done(self) -> bool:
+        """True once the behavior has nothing more to do (the env may still be running)."""
+        return False
+
+    def spec(self) -> BehaviorSpec:
+        return BehaviorSpec(self.name, self.kind, to_dict(self.params))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r})"
+
+
+_KINDS: dict[str, type[Behavior]] = {}
+_ENTRY_POINTS_LOADED = False
+
+
+def register(kind: str):
+    """Class decorator: make a :class:`Behavior` subclass available under ``kind``."""
+
+    def wrap(cls: type[Behavior]) -> type[Behavior]:
+        if not (isinstance(cls, type) and issubclass(cls, Behavior)):
+            raise TypeError(f"register({kind!r}): expected a Behavior subclass, got {cls!r}")
+        if not dataclasses.is_dataclass(getattr(cls, "Params", None)):
+            raise TypeError(f"register({kind!r}): {cls.__name__}.Params must be a dataclass")
+        existing = _KINDS.get(kind)
+        if existing is not None and existing.__qualname__ != cls.__qualname__:
+            raise ValueError(f"behavior kind {kind!r} is already registered by {existing.__module__}")
+        cls.kind = kind
+        _KINDS[kind] = cls
+        return cls
+
+    return wrap
+
+
+def kinds() -> dict[str, type[Behavior]]:
+    """All registered kinds (vbes's own, decorated user classes, and entry points)."""
+    global _ENTRY_POINTS_LOADED
+    import vbes.behaviors.grasp  # noqa: F401  (registers the built-in kinds)
+    import vbes.behaviors.push  # noqa: F401
+
+    if not _ENTRY_POINTS_LOADED:
+        _ENTRY_POINTS_LOADED = True
+        for ep in entry_points(group="vbes.behaviors"):
+            ep.load()
+    return dict(_KINDS)
+
+
+@dataclass
+class BehaviorSpec:
+    name: str
+    kind: str
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class LibrarySpec:
+    """A named, versioned list of behaviors."""
+
+    name: str
+    task: str
+    behaviors: list[BehaviorSpec]
+    version: int = SPEC_VERSION
+    description: str = ""
+
+    def save(self, path: Path) -> None:
+        atomic_write_bytes(Path(path), json.dumps(dataclasses.asdict(self), indent=1).encode())
+
+    @staticmethod
+    def load(path: Path) -> LibrarySpec:
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: no such library spec") from None
+        except json.JSONDecodeError as err:
+            raise ConfigError(f"{path}: invalid JSON ({err.msg} at line {err.lineno})") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: expected a JSON object with name, task, behaviors")
+        if data.get("version") != SPEC_VERSION:
+            raise ConfigError(f"{path}: version: expected {SPEC_VERSION}, got {data.get('version')!r}")
+        spec = from_dict(LibrarySpec, data, str(path))
+        build_library(spec, where=str(path))  # validate names, kinds and parameters now
+        return spec
+
+
+def make_behavior(spec: BehaviorSpec, where: str = "behavior") -> Behavior:
+    """Instantiate one spec; unknown kinds and bad parameters raise a one-line ConfigError."""
+    registry = kinds()
+    cls = registry.get(spec.kind)
+    if cls is None:
+        raise ConfigError(f"{where}.kind: unknown behavior kind {spec.kind!r} (known: {', '.join(sorted(registry))})")
+    params = from_dict(cls.Params, spec.params, f"{where}.params")
+    check = getattr(params, "validate", None)
+    if check is not None:
+        check(f"{where}.params")
+    return cls(spec.name, params)
+
+
+def build_library(spec: LibrarySpec, where: str = "library") -> list[Behavior]:
+    names = [b.name for b in spec.behaviors]
+    dup = next((n for n in names if names.count(n) > 1), None)
+    if dup is not None:
+        raise ConfigError(f"{where}.behaviors: name {dup!r} appears twice")
+    if not spec.behaviors:
+        raise ConfigError(f"{where}.behaviors: expected at least one behavior")
+    return [make_behavior(b, f"{where}.behaviors[{i}]") for i, b in enumerate(spec.behaviors)]

@@ -1,0 +1,227 @@
+"""``vbes library evaluate``: every behavior of a library on every configuration of an object
+set, over several seeds, in parallel processes.
+
+Writes ``success.csv`` (one row per configuration x seed, one 0/1 column per behavior),
+``summary.json`` (per-behavior rates, the oracle, the best single behavior, the best
+behavior per category; all with episode counts and 95% Wilson intervals) and
+``heatmap.png`` (behavior x category success). Episode seeds are fixed by
+(configuration index, seed index), so every behavior meets the same start and goal, and the
+oracle counts an episode if any behavior succeeds on it.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from vbes.behaviors.base import LibrarySpec, build_library
+from vbes.behaviors.grasp import grasp_library_spec
+from vbes.behaviors.push import scripted_push_library_spec
+from vbes.config import ConfigError
+from vbes.evaluation.stats import Rate
+from vbes.files import atomic_write_bytes
+
+LIBRARIES = {"grasp-30": grasp_library_spec, "push-scripted": scripted_push_library_spec}
+
+
+def library_spec(name_or_path: str) -> LibrarySpec:
+    """A built-in library by name, or a saved library spec (JSON)."""
+    if name_or_path in LIBRARIES:
+        return LIBRARIES[name_or_path]()
+    if not Path(name_or_path).is_file():
+        raise ConfigError(f"library {name_or_path!r}: not a built-in library ({', '.join(LIBRARIES)}) nor a JSON file")
+    return LibrarySpec.load(Path(name_or_path))
+
+
+@dataclass
+class EvalResult:
+    behaviors: list[str]
+    rows: list[dict[str, Any]]
+    """One per configuration x seed: configuration fields, seed, and behavior -> 0/1."""
+    seconds: float
+
+    def matrix(self) -> np.ndarray:
+        return np.array([[r[b] for b in self.behaviors] for r in self.rows], dtype=np.int64)
+
+    def summary(self) -> dict[str, Any]:
+        m = self.matrix()
+        n = len(self.rows)
+        per = {b: Rate(int(m[:, j].sum()), n) for j, b in enumerate(self.behaviors)}
+        best = max(per, key=lambda b: per[b].value)
+        cats = sorted({r["category"] for r in self.rows})
+        by_cat = {}
+        for cat in cats:
+            sel = np.array([r["category"] == cat for r in self.rows])
+            rates = m[sel].mean(0)
+            j = int(np.argmax(rates))
+            by_cat[cat] = {
+                "episodes": int(sel.sum()),
+                "best": self.behaviors[j],
+                "best_rate": float(rates[j]),
+                "oracle": Rate(int(m[sel].max(1).sum()), int(sel.sum())).as_dict(),
+            }
+        return {
+            "episodes": n,
+            "behaviors": len(self.behaviors),
+            "oracle": Rate(int(m.max(1).sum()), n).as_dict(),
+            "best_single": {"name": best, **per[best].as_dict()},
+            "distinct_best_per_category": len({v["best"] for v in by_cat.values()}),
+            "per_category": by_cat,
+            "per_behavior": {b: r.as_dict() for b, r in per.items()},
+            "seconds": round(self.seconds, 1),
+        }
+
+
+def _task_env(task: str):
+    import gymnasium as gym
+
+    from vbes.sim import ENV_IDS
+
+    if task not in ENV_IDS:
+        raise ConfigError(f"library task: expected one of {sorted(ENV_IDS)}, got {task!r}")
+    return gym.make(ENV_IDS[task])
+
+
+def _evaluate_chunk(
+    spec_dict: dict[str, Any], catalogue_name: str, split: str, jobs: list[tuple[int, int]]
+) -> list[dict[str, Any]]:
+    """Rows for (configuration index, seed index) jobs; runs in a worker process."""
+    from vbes.behaviors.runner import run_episode
+    from vbes.config import from_dict
+    from vbes.objects.catalogue import build_catalogue, catalogue_config
+
+    spec = from_dict(LibrarySpec, spec_dict)
+    library = build_library(spec)
+    catalogue = build_catalogue(catalogue_config(catalogue_name), workers=1)
+    confs = catalogue.configurations[split]  # type: ignore[index]
+    env = _task_env(spec.task)
+    rows = []
+    for ci, k in jobs:
+        conf = confs[ci]
+        obj, tilt = catalogue.instantiate(conf)
+        seed = 100_000 * k + ci
+        options = {"object": obj, "object_tilt": tilt, "object_yaw": conf.yaw}
+        row: dict[str, Any] = {
+            "configuration": ci,
+            "object": conf.object,
+            "category": obj.category,
+            "scale": conf.scale,
+            "yaw": conf.yaw,
+            "pose": conf.pose,
+            "seed": seed,
+        }
+        for behavior in library:
+            row[behavior.name] = int(run_episode(env, behavior, seed, options).success)
+        rows.append(row)
+    env.close()
+    return rows
+
+
+def evaluate_library(
+    spec: LibrarySpec,
+    catalogue_name: str,
+    split: str = "train",
+    seeds: int = 1,
+    workers: int = 2,
+    max_configurations: int | None = None,
+    progress: bool = True,
+) -> EvalResult:
+    from vbes.objects.catalogue import build_catalogue, catalogue_config
+
+    names = [b.name for b in build_library(spec)]  # validates the spec before any work starts
+    if split not in ("train", "test"):
+        raise ConfigError(f"split: expected train or test, got {split!r}")
+    catalogue = build_catalogue(catalogue_config(catalogue_name), workers=workers)
+    count = len(catalogue.configurations[split])  # type: ignore[index]
+    if max_configurations is not None:
+        count = min(count, max_configurations)
+    jobs = [(ci, k) for k in range(seeds) for ci in range(count)]
+    chunks = [jobs[i :: max(1, workers * 4)] for i in range(max(1, workers * 4))]
+    chunks = [c for c in chunks if c]
+    spec_dict = dataclasses.asdict(spec)
+    start = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=len(jobs), desc=f"evaluate {spec.name}", unit="episode-set", disable=not progress)
+    if workers <= 1:
+        for chunk in chunks:
+            rows += _evaluate_chunk(spec_dict, catalogue_name, split, chunk)
+            bar.update(len(chunk))
+    else:
+        with ProcessPoolExecutor(workers) as pool:
+            futures = [pool.submit(_evaluate_chunk, spec_dict, catalogue_name, split, c) for c in chunks]
+            for fut, chunk in zip(futures, chunks, strict=True):
+                rows += fut.result()
+                bar.update(len(chunk))
+    bar.close()
+    rows.sort(key=lambda r: (r["seed"] // 100_000, r["configuration"]))
+    return EvalResult(names, rows, time.perf_counter() - start)
+
+
+def write_results(result: EvalResult, out: Path, title: str) -> dict[str, Path]:
+    """success.csv, summary.json and heatmap.png under ``out`` (each written atomically)."""
+    out = Path(out)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(result.rows[0]))
+    writer.writeheader()
+    writer.writerows(result.rows)
+    paths = {"csv": out / "success.csv", "summary": out / "summary.json", "heatmap": out / "heatmap.png"}
+    atomic_write_bytes(paths["csv"], buf.getvalue().encode())
+    atomic_write_bytes(paths["summary"], json.dumps(result.summary(), indent=1).encode())
+    atomic_write_bytes(paths["heatmap"], heatmap_png(result, title))
+    return paths
+
+
+def heatmap_png(result: EvalResult, title: str) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m = result.matrix()
+    cats = sorted({r["category"] for r in result.rows})
+    grid = np.array([m[[r["category"] == c for r in result.rows]].mean(0) for c in cats]).T
+    counts = [sum(r["category"] == c for r in result.rows) for c in cats]
+    fig, ax = plt.subplots(figsize=(1.1 * len(cats) + 3.5, 0.28 * len(result.behaviors) + 1.8))
+    im = ax.imshow(grid, vmin=0, vmax=1, cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(cats)), [f"{c}\n(n={n})" for c, n in zip(cats, counts, strict=True)], fontsize=8)
+    ax.set_yticks(range(len(result.behaviors)), result.behaviors, fontsize=7)
+    for i in range(grid.shape[0]):
+        for j in range(grid.shape[1]):
+            ax.text(
+                j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=6, color="w" if grid[i, j] < 0.6 else "k"
+            )
+    best = grid.argmax(0)
+    for j, i in enumerate(best):
+        ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="red", linewidth=1.5))
+    ax.set_title(title, fontsize=10)
+    fig.colorbar(im, ax=ax, label="success rate")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    o, b = summary["oracle"], summary["best_single"]
+    lines = [
+        f"{summary['behaviors']} behaviors x {summary['episodes']} episodes ({summary['seconds']} s)",
+        f"oracle       {o['rate']:.3f} [{o['ci95_low']:.3f}, {o['ci95_high']:.3f}]",
+        f"best single  {b['rate']:.3f} [{b['ci95_low']:.3f}, {b['ci95_high']:.3f}]  {b['name']}",
+        f"distinct best behaviors over categories: {summary['distinct_best_per_category']}",
+    ]
+    for cat, v in summary["per_category"].items():
+        lines.append(
+            f"  {cat:<10} n={v['episodes']:<4} oracle {v['oracle']['rate']:.2f}  best {v['best']} ({v['best_rate']:.2f})"
+        )
+    return "\n".join(lines)
