@@ -226,25 +226,6 @@ def test_goal_sampling_follows_the_task_definition():
     env.close()
 
 
-@pytest.mark.parametrize("task", ["grasp", "push"])
-def test_scripted_episode_moves_the_block_to_the_goal(task):
-    from vbes.sim.scripted import grasp_script, push_script
-
-    env = gym.make(ENV_IDS[task], task={"max_episode_steps": 200})
-    raw = env.unwrapped
-    env.reset(seed=0, options={"object": 0})
-    start = raw.abstract_state()
-    script = grasp_script(raw) if task == "grasp" else push_script(raw)
-    for a in script:
-        *_, terminated, truncated, info = env.step(a)
-        if terminated or truncated:
-            break
-    end = raw.abstract_state()
-    assert info["is_success"] == 1.0 and info["distance"] < 0.05 and not info["blowup"]
-    assert np.linalg.norm(end.object_centroid - start.object_centroid) > 0.05  # it really moved
-    env.close()
-
-
 def test_blowup_is_reported_and_never_a_success():
     env = gym.make(ENV_IDS["push"])
     raw = env.unwrapped

@@ -15,13 +15,12 @@ from typing import Any
 import gymnasium as gym
 import imageio.v3 as iio
 import numpy as np
-from tqdm import tqdm
 
 from vbes import geometry
+from vbes.behaviors import build_library, grasp_library_spec, run_episode, scripted_push_library_spec
 from vbes.files import atomic_write_bytes
 from vbes.sim import ENV_IDS
 from vbes.sim.render import View
-from vbes.sim.scripted import grasp_script, push_script
 
 
 def depth_to_rgb(depth: np.ndarray, lo: float = 0.2, hi: float = 1.2) -> np.ndarray:
@@ -54,23 +53,23 @@ def view_sheet(views: list[View], box_center: np.ndarray, box_half: np.ndarray, 
     return np.concatenate(rows, axis=0)
 
 
+#: Library members the demo runs on the embedded block.
+DEMO_BEHAVIORS = {"grasp": "top-y000-d10", "push": "pusher-h25-m20"}
+
+
 def run_task(task: str, out: Path, seed: int) -> dict[str, Any]:
     env = gym.make(ENV_IDS[task], render_mode="rgb_array", task={"max_episode_steps": 160})
     raw = env.unwrapped
-    _, info = env.reset(seed=seed, options={"object": 0})  # the embedded 5 cm block
+    env.reset(seed=seed, options={"object": 0})  # the embedded 5 cm block
     state = raw.abstract_state()
     views = raw.render_views(camera_ids=list(range(len(raw.rig))))
     sheet = view_sheet(views, state.box_center, state.box_half_extents)
     atomic_write_bytes(out / task / "views.png", iio.imwrite("<bytes>", sheet, extension=".png"))
-    frames = [env.render()]
-    script = grasp_script(raw) if task == "grasp" else push_script(raw)
-    steps, start = 0, time.perf_counter()
-    for action in tqdm(script, desc=f"{task} episode", unit="step", leave=False):
-        _, _, terminated, truncated, info = env.step(action)
-        frames.append(env.render())
-        steps += 1
-        if terminated or truncated:
-            break
+    library = grasp_library_spec() if task == "grasp" else scripted_push_library_spec()
+    behavior = {b.name: b for b in build_library(library)}[DEMO_BEHAVIORS[task]]
+    frames: list[np.ndarray] = []
+    start = time.perf_counter()
+    result = run_episode(env, behavior, seed, {"object": 0}, frames=frames)
     elapsed = time.perf_counter() - start
     video = iio.imwrite("<bytes>", np.stack(frames), extension=".mp4", fps=25, codec="libx264")
     atomic_write_bytes(out / task / "episode.mp4", video)
@@ -79,10 +78,11 @@ def run_task(task: str, out: Path, seed: int) -> dict[str, Any]:
         "task": task,
         "object": raw.scene.obj.name,
         "seed": seed,
-        "steps": steps,
-        "success": bool(info["is_success"]),
-        "final_distance_m": round(float(info["distance"]), 4),
-        "blowup": bool(info["blowup"]),
+        "behavior": behavior.name,
+        "steps": result.steps,
+        "success": result.success,
+        "final_distance_m": round(result.final_distance, 4),
+        "blowup": result.blowup,
         "seconds": round(elapsed, 2),
         "views": str(out / task / "views.png"),
         "video": str(out / task / "episode.mp4"),

@@ -17,6 +17,7 @@ import dataclasses
 import json
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from importlib import import_module
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any, ClassVar
@@ -88,8 +89,8 @@ def register(kind: str):
 def kinds() -> dict[str, type[Behavior]]:
     """All registered kinds (vbes's own, decorated user classes, and entry points)."""
     global _ENTRY_POINTS_LOADED
-    import vbes.behaviors.grasp  # noqa: F401  (registers the built-in kinds)
-    import vbes.behaviors.push  # noqa: F401
+    for module in ("vbes.behaviors.grasp", "vbes.behaviors.push"):  # the built-in kinds
+        import_module(module)
 
     if not _ENTRY_POINTS_LOADED:
         _ENTRY_POINTS_LOADED = True

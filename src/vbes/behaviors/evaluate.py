@@ -222,6 +222,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     ]
     for cat, v in summary["per_category"].items():
         lines.append(
-            f"  {cat:<10} n={v['episodes']:<4} oracle {v['oracle']['rate']:.2f}  best {v['best']} ({v['best_rate']:.2f})"
+            f"  {cat:<10} n={v['episodes']:<4} oracle {v['oracle']['rate']:.2f}  "
+            f"best {v['best']} ({v['best_rate']:.2f})"
         )
     return "\n".join(lines)

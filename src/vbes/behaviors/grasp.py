@@ -142,5 +142,6 @@ def grasp_library_spec() -> LibrarySpec:
         name="grasp-30",
         task="grasp",
         behaviors=specs,
-        description="Paper 3.2 grasp controllers: top grasps at 6 yaws, side grasps from 3 sides at 3 elevations, 2 depths",
+        description="Paper 3.2 grasp controllers: top grasps at 6 yaws, side grasps from 3 sides "
+        "at 3 elevations, 2 depths",
     )

@@ -1,0 +1,218 @@
+"""Behaviors: registry and specs, grasp controller geometry and physics, pushers, evaluation."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from vbes import geometry
+from vbes.behaviors import (
+    Behavior,
+    BehaviorSpec,
+    LibrarySpec,
+    build_library,
+    grasp_library_spec,
+    kinds,
+    make_behavior,
+    register,
+    run_episode,
+    scripted_push_library_spec,
+)
+from vbes.behaviors.evaluate import EvalResult, heatmap_png
+from vbes.cli import main
+from vbes.config import ConfigError
+from vbes.evaluation import Rate, wilson_interval
+from vbes.sim import ENV_IDS
+from vbes.sim.scripted import pose_action
+
+
+@dataclass
+class HoverParams:
+    height: float = 0.1
+
+
+@register("test-hover")
+class Hover(Behavior):
+    """A user behavior defined outside vbes: hold the gripper above the object."""
+
+    Params = HoverParams
+
+    def reset(self, state, control):
+        self.control = control
+        self.target = state.box_center + [0.0, 0.0, self.params.height]
+
+    def act(self, state):
+        return pose_action(self.control, state, self.target)
+
+
+def test_grasp_library_has_the_papers_30_controllers(tmp_path):
+    spec = grasp_library_spec()
+    library = build_library(spec)
+    assert len(library) == 30 and len({b.name for b in library}) == 30
+    params = [b.params for b in library]
+    tops = [p for p in params if p.approach == "top"]
+    assert sorted({p.yaw_deg for p in tops}) == [0, 30, 60, 90, 120, 150]
+    assert {p.depth for p in params} == {0.010, 0.023}
+    sides = [p for p in params if p.approach != "top"]
+    assert {p.approach for p in sides} == {"right", "left", "far"}
+    assert all(45 <= p.elevation_deg <= 81 for p in sides)
+    path = tmp_path / "lib.json"
+    spec.save(path)
+    again = LibrarySpec.load(path)
+    assert again == spec
+    assert [b.params for b in build_library(again)] == params
+    assert [b.spec().params for b in library][0]["depth"] == 0.01  # full parameters, defaults included
+
+
+def test_user_kinds_register_from_outside_and_bad_specs_fail_with_one_line(tmp_path):
+    assert "test-hover" in kinds() and "grasp" in kinds()
+    hover = make_behavior(BehaviorSpec("hover", "test-hover", {"height": 0.2}))
+    assert hover.params.height == 0.2
+    cases = [
+        (BehaviorSpec("x", "teleport"), r"behavior\.kind: unknown behavior kind 'teleport'"),
+        (BehaviorSpec("x", "grasp", {"yaw": 3}), r"behavior\.params\.yaw: unknown option"),
+        (BehaviorSpec("x", "grasp", {"depth": "deep"}), r"behavior\.params\.depth: expected a number"),
+        (BehaviorSpec("x", "grasp", {"approach": "below"}), r"behavior\.params\.approach: expected one of"),
+        (
+            BehaviorSpec("x", "grasp", {"approach": "right", "elevation_deg": 0.0}),
+            r"behavior\.params\.elevation_deg: expected an angle",
+        ),
+    ]
+    for spec, message in cases:
+        with pytest.raises(ConfigError, match=message):
+            make_behavior(spec)
+    with pytest.raises(ConfigError, match="appears twice"):
+        build_library(LibrarySpec("l", "grasp", [BehaviorSpec("a", "grasp"), BehaviorSpec("a", "grasp")]))
+    with pytest.raises(TypeError, match="Behavior subclass"):
+        register("nope")(object)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"name": "l", "task": "grasp", "version": 99, "behaviors": []}))
+    with pytest.raises(ConfigError, match="version: expected 1"):
+        LibrarySpec.load(bad)
+    bad.write_text(json.dumps({"name": "l", "task": "grasp", "version": 1, "behaviors": [{"name": "a", "kind": "zz"}]}))
+    with pytest.raises(ConfigError, match=r"bad\.json\.behaviors\[0\]\.kind: unknown behavior kind"):
+        LibrarySpec.load(bad)
+    with pytest.raises(ConfigError, match="no such library spec"):
+        LibrarySpec.load(tmp_path / "missing.json")
+
+
+def _state(center, half, goal):
+    from vbes.sim.env import AbstractState
+
+    return AbstractState(
+        grip_pos=np.array([1.3, 0.75, 0.7]),
+        grip_rot=geometry.gripper_rotation(0.0, math.pi / 2),
+        finger_pos=np.array([0.05, 0.05]),
+        object_centroid=np.asarray(center, float),
+        object_quat=np.array([1.0, 0, 0, 0]),
+        box_center=np.asarray(center, float),
+        box_half_extents=np.asarray(half, float),
+        goal=np.asarray(goal, float),
+    )
+
+
+def test_grasp_points_pregrasp_and_carry_follow_the_box():
+    from vbes.sim.env import ControlConfig
+
+    lib = {b.name: b for b in build_library(grasp_library_spec())}
+    s = _state([1.3, 0.8, 0.45], [0.04, 0.03, 0.05], [1.2, 0.7, 0.65])
+    top = lib["top-y090-d23"]
+    top.reset(s, ControlConfig(orientation="absolute"))
+    assert np.allclose(top.grasp, [1.3, 0.8, 0.5 - 0.023])
+    assert np.allclose(top.pre, top.grasp + [0, 0, 0.08])
+    assert np.allclose(top.rotation[:, 1], [-1, 0, 0], atol=1e-9)  # yaw 90: fingers close along x
+    assert np.allclose(top.carry, top.grasp + (s.goal - s.box_center))
+    right = lib["right-e45-d10"]
+    right.reset(s, ControlConfig(orientation="absolute"))
+    approach = right.rotation[:, 0]
+    assert np.allclose(approach, [0, math.cos(math.pi / 4), -math.sin(math.pi / 4)], atol=1e-9)
+    edge = np.array([1.3, 0.8 - 0.03, 0.5])
+    assert np.allclose(right.grasp, edge + 0.01 * approach)
+    assert np.allclose(right.pre, right.grasp - 0.08 * approach)
+    closing = right.rotation[:, 1]
+    assert abs(closing[0]) < 1e-9 and abs(closing[1]) > 0.5  # across the -y wall, not along it
+    far = lib["far-e81-d23"]
+    far.reset(s, ControlConfig(orientation="absolute"))
+    assert far.rotation[0, 0] < 0  # from +x toward the centre
+    # an action is the env's layout: 7-D in absolute mode, angles in [-1, 1]
+    a = far.act(s)
+    assert a.shape == (7,) and np.all(np.abs(a) <= 1.0)
+
+
+def test_top_grasp_lifts_a_can_and_a_side_grasp_lifts_a_bowl_by_its_rim():
+    from vbes.objects.catalogue import procedural_object
+    from vbes.objects.model import default_objects
+
+    env = gym.make(ENV_IDS["grasp"])
+    lib = {b.name: b for b in build_library(grasp_library_spec())}
+    can = default_objects()[1]
+    result = run_episode(env, lib["top-y000-d10"], seed=3, options={"object": can})
+    assert result.success and result.final_distance < 0.05 and result.steps == 100
+    bowl = procedural_object("bowl", 2)
+    result = run_episode(env, lib["right-e45-d10"], seed=3, options={"object": bowl})
+    assert result.success, result
+    # and the same bowl defeats a top-centre grasp: fingers cannot span it
+    assert not run_episode(env, lib["top-y000-d10"], seed=3, options={"object": bowl.scaled(1.5)}).success
+    env.close()
+
+
+def test_scripted_pusher_moves_the_block_to_the_goal():
+    env = gym.make(ENV_IDS["push"], task={"max_episode_steps": 200})
+    pusher = build_library(scripted_push_library_spec())[2]
+    raw = env.unwrapped
+    result = run_episode(env, pusher, seed=0, options={"object": 0})
+    assert result.success and not result.blowup
+    assert np.linalg.norm(raw.abstract_state().object_centroid[:2] - raw.abstract_state().goal[:2]) < 0.05
+    env.close()
+
+
+def test_wilson_interval_matches_reference_values():
+    # references: statsmodels proportion_confint(method="wilson")
+    assert wilson_interval(5, 10) == pytest.approx((0.236593, 0.763407), abs=1e-6)
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.277533), abs=1e-6)
+    assert wilson_interval(10, 10) == pytest.approx((0.722467, 1.0), abs=1e-6)
+    assert str(Rate(3, 4)).startswith("0.750 [")
+
+
+def test_summary_oracle_best_single_and_heatmap():
+    rows = [
+        {"category": "a", "x": 1, "y": 0},
+        {"category": "a", "x": 1, "y": 0},
+        {"category": "b", "x": 0, "y": 1},
+        {"category": "b", "x": 0, "y": 0},
+    ]
+    s = EvalResult(["x", "y"], rows, 1.0).summary()
+    assert s["oracle"]["rate"] == 0.75 and s["best_single"]["name"] == "x" and s["best_single"]["rate"] == 0.5
+    assert s["per_category"]["b"]["best"] == "y" and s["distinct_best_per_category"] == 2
+    png = heatmap_png(EvalResult(["x", "y"], rows, 1.0), "t")
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_user_behavior_runs_in_library_evaluate(tmp_path, capsys):
+    spec = LibrarySpec(
+        "mixed",
+        "grasp",
+        [BehaviorSpec("hover", "test-hover", {"height": 0.15}), BehaviorSpec("top", "grasp", {"depth": 0.01})],
+    )
+    path = tmp_path / "mixed.json"
+    spec.save(path)
+    args = ["library", "evaluate", str(path), "--catalogue", "grasp-tiny", "--max-configurations", "3"]
+    assert main([*args, "--workers", "1", "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "2 behaviors x 3 episodes" in out
+    folder = tmp_path / "out" / "mixed-grasp-tiny-train"
+    with open(folder / "success.csv") as f:
+        table = list(csv.DictReader(f))
+    assert len(table) == 3 and {"hover", "top"} <= set(table[0])
+    assert all(r["hover"] == "0" for r in table)  # hovering never lifts anything
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["per_behavior"]["hover"]["rate"] == 0.0 and summary["oracle"]["n"] == 3
+    assert (folder / "heatmap.png").stat().st_size > 1000
+    assert main(["library", "evaluate", "no-such-library"]) == 2
+    assert "not a built-in library" in capsys.readouterr().err
