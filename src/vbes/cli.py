@@ -186,6 +186,28 @@ def _cmd_library_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_library_train_push(args: argparse.Namespace) -> int:
+    import json
+
+    from vbes.behaviors.push_training import PushTrainConfig, train_push
+    from vbes.config import deep_merge, from_dict, to_dict
+
+    base = to_dict(PushTrainConfig())
+    if args.config:
+        try:
+            base = deep_merge(base, json.loads(Path(args.config).read_text()))
+        except (OSError, json.JSONDecodeError) as err:
+            raise ConfigError(f"{args.config}: cannot read a JSON train config ({err})") from None
+    cli = {k: v for k, v in vars(args).items() if k in base and v is not None}
+    for key in ("categories", "poses"):
+        if key in cli:
+            cli[key] = list(cli[key])
+    config = from_dict(PushTrainConfig, deep_merge(base, cli), "train")
+    summary = train_push(config)
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vbes",
@@ -348,6 +370,31 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--max-configurations", type=int, default=None, help="use only the first N configurations")
     ev.add_argument("--out", default="runs/library", help="output folder (default: runs/library)")
     ev.set_defaults(func=_cmd_library_evaluate)
+
+    tp = lib_sub.add_parser(
+        "train-push",
+        help="train (or resume) a goal-conditioned push policy with SB3 + HER",
+        description="Train a push policy on the training configurations of a catalogue (optionally "
+        "a subset by category and pose) with DDPG/TD3/SAC/TQC and HerReplayBuffer. Writes "
+        "checkpoint.zip, replay_buffer.pkl, curve.csv, tb/ and summary.json under OUT/NAME; "
+        "running the same command again resumes from the checkpoint.",
+    )
+    tp.add_argument("--config", default=None, help="JSON file of PushTrainConfig fields (flags override it)")
+    tp.add_argument("--name", default=None, help="run name (default: generalist)")
+    tp.add_argument("--catalogue", default=None, help="object catalogue (default: push-small)")
+    tp.add_argument("--categories", nargs="+", default=None, help="train only on these categories")
+    tp.add_argument("--poses", nargs="+", default=None, choices=["upright", "side"], help="initial poses")
+    tp.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default=None, help="algorithm (default: ddpg)")
+    tp.add_argument("--total-steps", dest="total_steps", type=int, default=None, help="env steps in all")
+    tp.add_argument("--n-envs", dest="n_envs", type=int, default=None, help="envs stepped together (default: 4)")
+    tp.add_argument("--gradient-steps", dest="gradient_steps", type=int, default=None, help="per vector step")
+    tp.add_argument("--demonstrations", type=int, default=None, help="engineered-pusher episodes to seed the buffer")
+    tp.add_argument("--warm-start", dest="warm_start", default=None, help="checkpoint to initialise from")
+    tp.add_argument("--eval-every", dest="eval_every", type=int, default=None, help="env steps between evaluations")
+    tp.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=None, help="env steps")
+    tp.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
+    tp.add_argument("--out", default=None, help="runs folder (default: runs/push)")
+    tp.set_defaults(func=_cmd_library_train_push)
     return parser
 
 

@@ -45,6 +45,10 @@ class GraspParams:
     """Control steps with the fingers closing before the carry starts."""
     carry_step: float = 0.025
     """Largest carry motion per control step (metres), slow enough not to lose the object."""
+    fingertip_reach: float = 0.0185
+    """How far the fingertips reach past the grip point along the approach (Fetch: 1.85 cm);
+    grasp points are raised so the fingertips stay ``table_clearance`` above the table."""
+    table_clearance: float = 0.003
 
     def validate(self, field: str = "params") -> None:
         require(0.0 < self.elevation_deg <= 90.0, f"{field}.elevation_deg", "an angle in (0, 90]", self.elevation_deg)
@@ -83,8 +87,10 @@ class GraspController(Behavior):
         self.rotation = geometry.gripper_rotation(yaw, elevation, roll)
         approach = self.rotation[:, 0]
         self.grasp = surface + approach * p.depth
-        # never drive the grip site into the table
-        self.grasp[2] = max(self.grasp[2], state.box_center[2] - state.box_half_extents[2] + 0.008)
+        # keep the fingertips off the table (the object's box bottom is the table top)
+        table_z = state.box_center[2] - state.box_half_extents[2]
+        lowest = table_z + p.table_clearance - approach[2] * p.fingertip_reach
+        self.grasp[2] = max(self.grasp[2], lowest)
         self.pre = self.grasp - approach * p.pregrasp
         self.carry = self.grasp + (state.goal - state.box_center)
         self.phase, self.steps_in_phase = "pregrasp", 0

@@ -1,14 +1,16 @@
-"""Push behaviors. The learned goal-conditioned policies join this module with the push
-training; :class:`ScriptedPusher` is an engineered closed-loop member of the library."""
+"""Push behaviors: learned goal-conditioned policies (:class:`PolicyBehavior`, trained by
+:mod:`vbes.behaviors.push_training`) and an engineered closed-loop pusher
+(:class:`ScriptedPusher`), an extra library member."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from vbes.behaviors.base import Behavior, BehaviorSpec, LibrarySpec, register
-from vbes.config import require
+from vbes.config import ConfigError, require
 from vbes.sim.env import AbstractState, ControlConfig
 from vbes.sim.scripted import pose_action
 
@@ -63,6 +65,61 @@ class ScriptedPusher(Behavior):
             return pose_action(self.control, state, np.array([*behind, target_z]), fingers=0.0, max_step=0.03)
         push_to = state.object_centroid[:2] + direction * min(dist, 0.05)
         return pose_action(self.control, state, np.array([*push_to, z]), fingers=0.0, max_step=p.push_step)
+
+
+@dataclass
+class PolicyParams:
+    checkpoint: str = ""
+    """A stable-baselines3 ``.zip`` written by ``vbes library train-push``."""
+    algo: str = "ddpg"
+    """Its algorithm: ddpg, td3, sac or tqc."""
+
+    def validate(self, field: str = "params") -> None:
+        require(bool(self.checkpoint), f"{field}.checkpoint", "a checkpoint path", self.checkpoint)
+        require(self.algo in ("ddpg", "td3", "sac", "tqc"), f"{field}.algo", "ddpg, td3, sac or tqc", self.algo)
+
+
+@register("sb3-policy")
+class PolicyBehavior(Behavior):
+    """A learned goal-conditioned policy acting on the env's state observation and goal."""
+
+    Params = PolicyParams
+    task = "push"
+    params: PolicyParams
+
+    def reset(self, state: AbstractState, control: ControlConfig) -> None:
+        if not hasattr(self, "model"):
+            self.model = load_policy(self.params.checkpoint, self.params.algo)
+        n_obs = self.model.observation_space["observation"].shape
+        n_act = self.model.action_space.shape
+        want_act = (4,) if control.orientation == "fixed" else (7,)
+        if state.observation is None or n_obs != state.observation.shape or n_act != want_act:
+            got = None if state.observation is None else state.observation.shape
+            raise ConfigError(
+                f"{self.params.checkpoint}: policy spaces (observation {n_obs}, action {n_act}) do not match "
+                f"the env (observation {got}, action {want_act})"
+            )
+
+    def act(self, state: AbstractState) -> np.ndarray:
+        obs = {
+            "observation": state.observation,
+            "achieved_goal": state.object_centroid.astype(np.float32),
+            "desired_goal": state.goal.astype(np.float32),
+        }
+        action, _ = self.model.predict(obs, deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
+
+def load_policy(path: str, algo: str):
+    """Load an SB3 checkpoint with a one-line error for a missing or unreadable file."""
+    from vbes.behaviors.push_training import _algo_class
+
+    if not Path(path).is_file():
+        raise ConfigError(f"{path}: no such policy checkpoint")
+    try:
+        return _algo_class(algo).load(path, device="cpu")
+    except Exception as err:  # SB3 raises many types for foreign or corrupt archives
+        raise ConfigError(f"{path}: not a {algo} checkpoint ({type(err).__name__}: {err})") from None
 
 
 def scripted_push_library_spec() -> LibrarySpec:

@@ -139,16 +139,29 @@ def bowl(rng: np.random.Generator) -> tuple[trimesh.Trimesh, Params]:
 
 
 def plate(rng: np.random.Generator) -> tuple[trimesh.Trimesh, Params]:
-    """Flat plate: a shallow well and a flared rim, a few centimetres high at most."""
+    """Flat plate on a foot ring: a shallow well and a flared rim, a few centimetres high."""
     p = {
         "radius": _u(rng, 0.07, 0.12),
-        "height": _u(rng, 0.012, 0.025),
+        "rim_height": _u(rng, 0.012, 0.025),
         "thickness": _u(rng, 0.003, 0.006),
         "well_fraction": _u(rng, 0.55, 0.75),
+        "foot_height": _u(rng, 0.006, 0.014),
+        "foot_fraction": _u(rng, 0.4, 0.55),
     }
-    R, h, t, w = p["radius"], p["height"], p["thickness"], p["well_fraction"]
+    R, h, t, w = p["radius"], p["rim_height"], p["thickness"], p["well_fraction"]
+    f, rf = p["foot_height"], R * p["foot_fraction"]
     rw = R * w
-    prof = [(0, 0), (rw * 0.8, 0), (rw, t), (R, h), (R - t, h), (rw - t / 2, 2 * t), (0, 2 * t)]
+    prof = [
+        (0, f),
+        (rf - 0.006, f),
+        (rf - 0.004, 0),
+        (rf, 0),
+        (rw, f),
+        (R, f + h),
+        (R - t, f + h),
+        (rw - t / 2, f + 2 * t),
+        (0, f + 2 * t),
+    ]
     return _revolve(prof), p
 
 

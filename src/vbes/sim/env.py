@@ -162,6 +162,8 @@ class AbstractState:
     box_center: np.ndarray
     box_half_extents: np.ndarray
     goal: np.ndarray
+    observation: np.ndarray | None = None
+    """The env's flat observation vector (``OBS_LAYOUT``) at this state, for learned policies."""
 
 
 class TabletopEnv(gym.Env):
@@ -474,6 +476,7 @@ class TabletopEnv(gym.Env):
             box_center=center,
             box_half_extents=half,
             goal=self._goal.copy(),
+            observation=self._observation_vector(center, half),
         )
 
     def _object_box(self) -> tuple[np.ndarray, np.ndarray]:
@@ -483,10 +486,9 @@ class TabletopEnv(gym.Env):
         lo, hi = np.minimum.reduce(pts, axis=1), np.maximum.reduce(pts, axis=1)
         return v.obj_pos + (lo + hi) / 2, (hi - lo) / 2
 
-    def _observation(self) -> dict[str, Any]:
+    def _observation_vector(self, center: np.ndarray, half: np.ndarray) -> np.ndarray:
         scene, d, v = self.scene, self.data, self._v
         assert scene is not None and d is not None
-        center, half = self._object_box()
         quat = v.obj_quat
         mujoco.mj_objectVelocity(scene.model, d, mujoco.mjtObj.mjOBJ_SITE, scene.grip_site, v.grip_vel, 0)
         vec = np.empty(OBS_DIM, dtype=np.float32)
@@ -508,8 +510,12 @@ class TabletopEnv(gym.Env):
             out=vec,
             casting="same_kind",
         )
+        return vec
+
+    def _observation(self) -> dict[str, Any]:
+        v = self._v
         obs: dict[str, Any] = {
-            "observation": vec,
+            "observation": self._observation_vector(*self._object_box()),
             "achieved_goal": v.centroid.astype(np.float32),
             "desired_goal": self._goal.astype(np.float32),
         }
@@ -615,7 +621,13 @@ def push_config() -> EnvConfig:
 
 
 def grasp_config() -> EnvConfig:
-    return EnvConfig(task=grasp_task(), control=ControlConfig(orientation="absolute"))
+    # one no-slip pass: without it held objects creep out of the fingers within a few seconds
+    # (measured: library oracle on plates and bottles 0.40 -> 0.90)
+    return EnvConfig(
+        task=grasp_task(),
+        control=ControlConfig(orientation="absolute"),
+        scene=SceneConfig(noslip_iterations=1),
+    )
 
 
 class PushEnv(TabletopEnv):

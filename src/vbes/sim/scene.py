@@ -38,6 +38,12 @@ class SceneConfig:
     robot_base_xy: tuple[float, float] = (0.6919, 0.7441)
     """Where the Fetch base stands (gymnasium-robotics' placement for its Fetch tasks)."""
     timestep: float = 0.002
+    noslip_iterations: int = 0
+    """MuJoCo's no-slip solver passes (removes the slow creep of held objects; costs time)."""
+    impratio: float = 1.0
+    """Frictional-to-normal constraint impedance ratio (> 1 makes friction stiffer)."""
+    elliptic_cones: bool = False
+    """Elliptic friction cones (MuJoCo recommends them with impratio > 1) instead of pyramidal."""
     finger_kp: float = 30000.0
     """Stiffness of the finger position actuators (gymnasium-robotics' value)."""
     overview_size: tuple[int, int] = (320, 240)
@@ -103,6 +109,10 @@ def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneM
     """Compose and compile the scene for one object (already scaled) and one camera rig."""
     spec = _robot_spec(fetch_asset_dir())
     spec.option.timestep = config.timestep
+    spec.option.noslip_iterations = config.noslip_iterations
+    spec.option.impratio = config.impratio
+    if config.elliptic_cones:
+        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.visual.quality.offsamples = 0  # no MSAA: 128 px views render several times faster
     spec.visual.quality.shadowsize = 0
     width, height = rig.max_size

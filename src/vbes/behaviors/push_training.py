@@ -1,0 +1,294 @@
+"""``vbes library train-push``: goal-conditioned push policies with stable-baselines3 + HER.
+
+One readable recipe (CleanRL-style), used for the generalist (all training configurations;
+also Table 1's "Abstract 3D" baseline) and for the specialists (a subset of configurations
+by category and initial pose, optionally warm-started from the generalist):
+
+* envs: ``n_envs`` copies of ``vbes/Push-v0`` in one process (DummyVecEnv: a step costs
+  ~1 ms, far less than a gradient step), each reset drawing a configuration of the subset;
+* algorithm: DDPG (TD3, SAC, TQC selectable) with ``HerReplayBuffer`` ('future' goals,
+  k = 4), 3 x 256 MLPs, lr 1e-3, polyak 0.95, batch 256 (SPEC 3);
+* optional demonstrations: episodes of the engineered pusher are put in the replay buffer
+  before learning starts (SPEC 6: a naive single-env recipe stays at chance on this machine);
+* checkpoints (model + replay buffer) every ``checkpoint_every`` steps into ``out/<name>/``;
+  a rerun of the same command resumes from the latest one; TensorBoard logs, a progress
+  bar, and ``curve.csv`` with the success rate on the subset at every evaluation.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+
+from vbes.config import ConfigError, require, to_dict
+from vbes.files import atomic_write_bytes
+
+
+@dataclass
+class PushTrainConfig:
+    name: str = "generalist"
+    catalogue: str = "push-small"
+    categories: tuple[str, ...] = ()
+    """Only training configurations of these categories (empty: all)."""
+    poses: tuple[str, ...] = ()
+    """Only these initial poses (``upright``, ``side``; empty: all)."""
+    algo: Literal["ddpg", "td3", "sac", "tqc"] = "ddpg"
+    total_steps: int = 300_000
+    n_envs: int = 4
+    gradient_steps: int = 2
+    """Gradient steps after each vector step (i.e. per ``n_envs`` env steps)."""
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    buffer_size: int = 300_000
+    tau: float = 0.05
+    gamma: float = 0.98
+    net_arch: tuple[int, ...] = (256, 256, 256)
+    action_noise: float = 0.2
+    n_sampled_goal: int = 4
+    learning_starts: int = 2_000
+    demonstrations: int = 0
+    """Episodes of the engineered pusher added to the replay buffer before learning."""
+    warm_start: str | None = None
+    """Checkpoint (``.zip``) whose weights initialise the policy (a specialist from the generalist)."""
+    torch_threads: int = 1
+    checkpoint_every: int = 20_000
+    eval_every: int = 20_000
+    eval_episodes: int = 40
+    seed: int = 0
+    out: str = "runs/push"
+
+    def validate(self) -> None:
+        require(self.total_steps > 0, "train.total_steps", "> 0", self.total_steps)
+        require(self.n_envs >= 1, "train.n_envs", ">= 1", self.n_envs)
+        require(self.gradient_steps >= 1, "train.gradient_steps", ">= 1", self.gradient_steps)
+        require(all(p in ("upright", "side") for p in self.poses), "train.poses", "upright or side", self.poses)
+
+
+class ConfigurationSampler(gym.Wrapper):
+    """Each reset places a configuration drawn at random from ``configurations``."""
+
+    def __init__(self, env: gym.Env, catalogue: Any, configurations: list[Any]):
+        super().__init__(env)
+        self.catalogue, self.configurations = catalogue, configurations
+        self._cache: dict[int, Any] = {}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        elif not hasattr(self, "_rng"):
+            self._rng = np.random.default_rng()
+        k = int(self._rng.integers(len(self.configurations)))
+        conf = self.configurations[k]
+        if k not in self._cache:
+            self._cache[k] = self.catalogue.instantiate(conf)
+        obj, tilt = self._cache[k]
+        opts = {"object": obj, "object_tilt": tilt, "object_yaw": conf.yaw, **(options or {})}
+        return self.env.reset(seed=seed, options=opts)
+
+
+def subset_configurations(config: PushTrainConfig) -> tuple[Any, list[Any]]:
+    from vbes.objects.catalogue import build_catalogue, catalogue_config
+
+    catalogue = build_catalogue(catalogue_config(config.catalogue))
+    confs = [
+        c
+        for c in catalogue.configurations["train"]
+        if (not config.categories or catalogue.category_of[c.object] in config.categories)
+        and (not config.poses or c.pose in config.poses)
+    ]
+    if not confs:
+        raise ConfigError(
+            f"train: no training configurations of {config.catalogue} match categories={list(config.categories)} "
+            f"poses={list(config.poses)}"
+        )
+    return catalogue, confs
+
+
+def _make_env(catalogue: Any, confs: list[Any]):
+    from vbes.sim import ENV_IDS
+
+    return lambda: ConfigurationSampler(gym.make(ENV_IDS["push"]), catalogue, confs)
+
+
+def _algo_class(name: str):
+    import stable_baselines3 as sb3
+
+    if name == "tqc":
+        from sb3_contrib import TQC
+
+        return TQC
+    return {"ddpg": sb3.DDPG, "td3": sb3.TD3, "sac": sb3.SAC}[name]
+
+
+def check_spaces(model: Any, env: Any, path: str) -> None:
+    """One-line error when a checkpoint's spaces differ from the env's."""
+    for kind in ("observation_space", "action_space"):
+        have, want = getattr(model, kind), getattr(env, kind)
+        if have != want:
+            raise ConfigError(f"{path}: {kind} {have} does not match the env's {want}")
+
+
+def evaluate_policy_success(model: Any, catalogue: Any, confs: list[Any], episodes: int, seed: int) -> float:
+    env = _make_env(catalogue, confs)()
+    wins = 0
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        done, info = False, {}
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, term, trunc, info = env.step(action)
+            done = term or trunc
+        wins += int(info.get("is_success", 0.0))
+    env.close()
+    return wins / max(episodes, 1)
+
+
+def _add_demonstrations(model: Any, env: Any, episodes: int) -> int:
+    """Roll out the engineered pusher in the vector env and store its transitions."""
+    from vbes.behaviors.push import PusherParams, ScriptedPusher
+
+    raws = [e.unwrapped for e in env.envs]
+    pushers = [ScriptedPusher(f"demo{i}", PusherParams()) for i in range(len(raws))]
+    obs = env.reset()
+    for p, raw in zip(pushers, raws, strict=True):
+        p.reset(raw.abstract_state(), raw.config.control)
+    done_eps, steps = 0, 0
+    while done_eps < episodes:
+        actions = np.stack([p.act(raw.abstract_state()) for p, raw in zip(pushers, raws, strict=True)])
+        new_obs, rewards, dones, infos = env.step(actions)
+        next_obs = {k: v.copy() for k, v in new_obs.items()}
+        for i in np.flatnonzero(dones):  # the vector env already reset these: store the true last obs
+            for k in next_obs:
+                next_obs[k][i] = infos[i]["terminal_observation"][k]
+        model.replay_buffer.add(obs, next_obs, actions, rewards, dones, infos)
+        obs = new_obs
+        steps += len(raws)
+        for i in np.flatnonzero(dones):
+            done_eps += 1
+            pushers[i].reset(raws[i].abstract_state(), raws[i].config.control)
+    return steps
+
+
+def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) one push policy; returns the run summary (also written to disk)."""
+    import torch
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    config.validate()
+    torch.set_num_threads(config.torch_threads)
+    out = Path(config.out) / config.name
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out / "config.json", json.dumps(to_dict(config), indent=1).encode())
+    catalogue, confs = subset_configurations(config)
+    env = DummyVecEnv([_make_env(catalogue, confs)] * config.n_envs)
+    env.seed(config.seed)
+    algo = _algo_class(config.algo)
+    ckpt, buffer = out / "checkpoint.zip", out / "replay_buffer.pkl"
+    n_actions = env.action_space.shape[0]
+    kwargs: dict[str, Any] = dict(
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": config.n_sampled_goal, "goal_selection_strategy": "future"},
+        learning_rate=config.learning_rate,
+        buffer_size=config.buffer_size,
+        batch_size=config.batch_size,
+        tau=config.tau,
+        gamma=config.gamma,
+        train_freq=1,
+        gradient_steps=config.gradient_steps,
+        learning_starts=config.learning_starts,
+        policy_kwargs={"net_arch": list(config.net_arch)},
+        tensorboard_log=str(out / "tb"),
+        seed=config.seed,
+        verbose=0,
+    )
+    if config.algo in ("ddpg", "td3"):
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), config.action_noise * np.ones(n_actions))
+    resumed = ckpt.exists()
+    if resumed:
+        model = algo.load(ckpt, env=env, tensorboard_log=str(out / "tb"))
+        check_spaces(model, env, str(ckpt))
+        if buffer.exists():
+            model.load_replay_buffer(buffer)
+    else:
+        model = algo("MultiInputPolicy", env, **kwargs)
+        if config.warm_start:
+            source = algo.load(config.warm_start)
+            check_spaces(source, env, config.warm_start)
+            model.policy.load_state_dict(source.policy.state_dict())
+        if config.demonstrations:
+            demo_steps = _add_demonstrations(model, env, config.demonstrations)
+            print(f"demonstrations: {config.demonstrations} pusher episodes, {demo_steps} transitions")
+    curve_path = out / "curve.csv"
+    curve = list(csv.DictReader(curve_path.open())) if resumed and curve_path.exists() else []
+
+    class Checkpoints(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.t0, self.s0 = time.perf_counter(), None
+
+        def _on_step(self) -> bool:
+            steps = self.model.num_timesteps
+            if self.s0 is None:
+                self.s0 = steps
+            if steps % config.eval_every < config.n_envs:
+                success = evaluate_policy_success(self.model, catalogue, confs, config.eval_episodes, 10_000)
+                rate = (steps - self.s0) / max(time.perf_counter() - self.t0, 1e-9)
+                self.logger.record("eval/success_rate", success)
+                self.logger.record("time/env_steps_per_s", rate)
+                curve.append({"steps": steps, "success": success, "env_steps_per_s": round(rate, 1)})
+                buf = io.StringIO()
+                w = csv.DictWriter(buf, fieldnames=["steps", "success", "env_steps_per_s"])
+                w.writeheader()
+                w.writerows(curve)
+                atomic_write_bytes(curve_path, buf.getvalue().encode())
+            if steps % config.checkpoint_every < config.n_envs:
+                self.model.save(out / "checkpoint.tmp.zip")
+                (out / "checkpoint.tmp.zip").replace(ckpt)
+                self.model.save_replay_buffer(out / "replay_buffer.tmp.pkl")
+                (out / "replay_buffer.tmp.pkl").replace(buffer)
+            return True
+
+    remaining = config.total_steps - model.num_timesteps
+    start = time.perf_counter()
+    steps0 = model.num_timesteps
+    if remaining > 0:
+        model.learn(
+            remaining,
+            callback=Checkpoints(),
+            reset_num_timesteps=False,
+            progress_bar=progress,
+            tb_log_name=config.name,
+        )
+    seconds = time.perf_counter() - start
+    model.save(out / "checkpoint.tmp.zip")
+    (out / "checkpoint.tmp.zip").replace(ckpt)
+    model.save(out / "policy.zip")
+    success = evaluate_policy_success(model, catalogue, confs, config.eval_episodes, 20_000)
+    trained = model.num_timesteps - steps0
+    summary = {
+        "name": config.name,
+        "resumed": resumed,
+        "steps": model.num_timesteps,
+        "configurations": len(confs),
+        "final_success": success,
+        "eval_episodes": config.eval_episodes,
+        "wall_s_this_run": round(seconds, 1),
+        "env_steps_per_s": round(trained / seconds, 1) if seconds > 0 else None,
+        "gradient_steps_per_s": round(trained / config.n_envs * config.gradient_steps / seconds, 1)
+        if seconds > 0
+        else None,
+    }
+    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=1).encode())
+    env.close()
+    return summary
