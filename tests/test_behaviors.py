@@ -67,7 +67,7 @@ def test_grasp_library_has_the_papers_30_controllers(tmp_path):
     again = LibrarySpec.load(path)
     assert again == spec
     assert [b.params for b in build_library(again)] == params
-    assert [b.spec().params for b in library][0]["depth"] == 0.01  # full parameters, defaults included
+    assert library[0].spec().params["depth"] == 0.01 and "pregrasp" in library[0].spec().params
 
 
 def test_user_kinds_register_from_outside_and_bad_specs_fail_with_one_line(tmp_path):

@@ -54,7 +54,7 @@ def view_sheet(views: list[View], box_center: np.ndarray, box_half: np.ndarray, 
 
 
 #: Library members the demo runs on the embedded block.
-DEMO_BEHAVIORS = {"grasp": "top-y000-d10", "push": "pusher-h25-m20"}
+DEMO_BEHAVIORS = {"grasp": "top-y030-d10", "push": "pusher-h25-m20"}
 
 
 def run_task(task: str, out: Path, seed: int) -> dict[str, Any]:

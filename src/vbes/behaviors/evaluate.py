@@ -99,10 +99,11 @@ def _evaluate_chunk(
     from vbes.behaviors.runner import run_episode
     from vbes.config import from_dict
     from vbes.objects.catalogue import build_catalogue, catalogue_config
+    from vbes.sim.settle import SettleCheck
 
     spec = from_dict(LibrarySpec, spec_dict)
     library = build_library(spec)
-    catalogue = build_catalogue(catalogue_config(catalogue_name), workers=1)
+    catalogue = build_catalogue(catalogue_config(catalogue_name), validator=SettleCheck(), workers=1)
     confs = catalogue.configurations[split]  # type: ignore[index]
     env = _task_env(spec.task)
     rows = []
@@ -137,11 +138,12 @@ def evaluate_library(
     progress: bool = True,
 ) -> EvalResult:
     from vbes.objects.catalogue import build_catalogue, catalogue_config
+    from vbes.sim.settle import SettleCheck
 
     names = [b.name for b in build_library(spec)]  # validates the spec before any work starts
     if split not in ("train", "test"):
         raise ConfigError(f"split: expected train or test, got {split!r}")
-    catalogue = build_catalogue(catalogue_config(catalogue_name), workers=workers)
+    catalogue = build_catalogue(catalogue_config(catalogue_name), validator=SettleCheck(), workers=workers)
     count = len(catalogue.configurations[split])  # type: ignore[index]
     if max_configurations is not None:
         count = min(count, max_configurations)

@@ -70,7 +70,7 @@ class ScriptedPusher(Behavior):
 @dataclass
 class PolicyParams:
     checkpoint: str = ""
-    """A stable-baselines3 ``.zip`` written by ``vbes library train-push``."""
+    """The ``policy.zip`` of a ``vbes library train-push`` run."""
     algo: str = "ddpg"
     """Its algorithm: ddpg, td3, sac or tqc."""
 
@@ -111,15 +111,16 @@ class PolicyBehavior(Behavior):
 
 
 def load_policy(path: str, algo: str):
-    """Load an SB3 checkpoint with a one-line error for a missing or unreadable file."""
-    from vbes.behaviors.push_training import _algo_class
+    """Load a saved SB3 policy (``policy.zip`` of a training run; no replay buffer, no env
+    needed) with a one-line error for a missing or unreadable file."""
+    from vbes.behaviors.push_training import policy_class
 
     if not Path(path).is_file():
         raise ConfigError(f"{path}: no such policy checkpoint")
     try:
-        return _algo_class(algo).load(path, device="cpu")
-    except Exception as err:  # SB3 raises many types for foreign or corrupt archives
-        raise ConfigError(f"{path}: not a {algo} checkpoint ({type(err).__name__}: {err})") from None
+        return policy_class(algo).load(path, device="cpu")
+    except Exception as err:  # torch/SB3 raise many types for foreign or corrupt files
+        raise ConfigError(f"{path}: not a {algo} policy ({type(err).__name__}: {err})") from None
 
 
 def scripted_push_library_spec() -> LibrarySpec:

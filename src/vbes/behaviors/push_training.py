@@ -96,8 +96,9 @@ class ConfigurationSampler(gym.Wrapper):
 
 def subset_configurations(config: PushTrainConfig) -> tuple[Any, list[Any]]:
     from vbes.objects.catalogue import build_catalogue, catalogue_config
+    from vbes.sim.settle import SettleCheck
 
-    catalogue = build_catalogue(catalogue_config(config.catalogue))
+    catalogue = build_catalogue(catalogue_config(config.catalogue), validator=SettleCheck())
     confs = [
         c
         for c in catalogue.configurations["train"]
@@ -126,6 +127,17 @@ def _algo_class(name: str):
 
         return TQC
     return {"ddpg": sb3.DDPG, "td3": sb3.TD3, "sac": sb3.SAC}[name]
+
+
+def policy_class(name: str):
+    """The SB3 policy class an algorithm's ``MultiInputPolicy`` resolves to (for loading)."""
+    if name == "tqc":
+        from sb3_contrib.tqc.policies import MultiInputPolicy
+    elif name == "sac":
+        from stable_baselines3.sac.policies import MultiInputPolicy
+    else:  # ddpg is TD3 without its tricks: same policy class
+        from stable_baselines3.td3.policies import MultiInputPolicy
+    return MultiInputPolicy
 
 
 def check_spaces(model: Any, env: Any, path: str) -> None:
@@ -273,7 +285,7 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
     seconds = time.perf_counter() - start
     model.save(out / "checkpoint.tmp.zip")
     (out / "checkpoint.tmp.zip").replace(ckpt)
-    model.save(out / "policy.zip")
+    model.policy.save(out / "policy.zip")  # the policy alone: what library behaviors load
     success = evaluate_policy_success(model, catalogue, confs, config.eval_episodes, 20_000)
     trained = model.num_timesteps - steps0
     summary = {
