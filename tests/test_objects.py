@@ -81,7 +81,7 @@ def test_collision_pieces_cover_the_solid_and_leave_the_cavities(instances):
 
 def test_shapes_that_matter_for_manipulation(instances):
     for plate in instances["plate"]:
-        assert plate.extents[2] < 0.2 * plate.extents[:2].min()
+        assert plate.extents[2] < 0.3 * plate.extents[:2].min()  # 2-4 cm tall (foot ring + rim), 14-24 cm wide
     for knife in instances["knife"]:
         e = np.sort(knife.extents)
         assert e[2] / e[0] > 8 and knife.extents[2] == e[0]  # long, thin, lying flat
