@@ -216,3 +216,23 @@ def test_a_user_behavior_runs_in_library_evaluate(tmp_path, capsys):
     assert (folder / "heatmap.png").stat().st_size > 1000
     assert main(["library", "evaluate", "no-such-library"]) == 2
     assert "not a built-in library" in capsys.readouterr().err
+
+
+def test_entry_point_kinds_are_loaded(monkeypatch):
+    import vbes.behaviors.base as base
+
+    loaded = []
+
+    class FakeEntryPoint:
+        def load(self):
+            loaded.append(True)
+
+            @register("from-entry-point")
+            class FromEntryPoint(Hover):
+                pass
+
+    monkeypatch.setattr(base, "_ENTRY_POINTS_LOADED", False)
+    monkeypatch.setattr(base, "entry_points", lambda group: [FakeEntryPoint()] if group == "vbes.behaviors" else [])
+    assert "from-entry-point" in kinds() and loaded == [True]
+    kinds()
+    assert loaded == [True]  # entry points are loaded once
