@@ -13,21 +13,26 @@ from vbes.behaviors.push_training import PushTrainConfig, subset_configurations,
 from vbes.config import ConfigError
 from vbes.sim import ENV_IDS
 
+#: Small enough to train in seconds; learning starts after the first 50-step episodes end.
+TINY = {
+    "n_envs": 2,
+    "gradient_steps": 1,
+    "batch_size": 32,
+    "buffer_size": 5_000,
+    "net_arch": (32, 32),
+    "learning_starts": 110,
+}
+
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("push")
     config = PushTrainConfig(
+        **TINY,
         name="tiny",
         catalogue="push-tiny",
         categories=("can", "bowl"),
         total_steps=400,
-        n_envs=2,
-        gradient_steps=1,
-        batch_size=32,
-        buffer_size=5_000,
-        net_arch=(32, 32),
-        learning_starts=100,
         demonstrations=2,
         checkpoint_every=200,
         eval_every=200,
@@ -77,3 +82,21 @@ def test_bad_checkpoints_and_subsets_fail_with_one_line(tmp_path):
         subset_configurations(PushTrainConfig(catalogue="push-tiny", categories=("teapot",)))
     with pytest.raises(ConfigError, match=r"train\.poses"):
         PushTrainConfig(poses=("flying",)).validate()
+
+
+def test_push_library_plan_trains_generalist_and_disjoint_specialists(tmp_path):
+    from vbes.behaviors import LibrarySpec, build_library
+    from vbes.behaviors.push_training import PushLibraryPlan, plan_runs, train_push_library
+
+    base = PushTrainConfig(**TINY, checkpoint_every=10**9, eval_every=10**9, eval_episodes=1, out=str(tmp_path))
+    plan = PushLibraryPlan(catalogue="push-tiny", specialists=2, generalist_steps=160, specialist_steps=130, base=base)
+    runs = plan_runs(plan)
+    assert runs[0].name == "generalist" and len(runs) == 3
+    covered = [set(subset_configurations(r)[1]) for r in runs[1:]]
+    everything = set(subset_configurations(runs[0])[1])
+    assert covered[0].isdisjoint(covered[1]) and covered[0] | covered[1] == everything
+    assert all(r.warm_start == str(tmp_path / "generalist" / "checkpoint.zip") for r in runs[1:])
+    spec = train_push_library(plan, progress=False)
+    assert len(spec.behaviors) == 3 + 6  # generalist, 2 specialists, 6 engineered pushers
+    again = LibrarySpec.load(tmp_path / "library.json")
+    assert [b.name for b in build_library(again)][:3] == [r.name for r in runs]

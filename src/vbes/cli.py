@@ -208,6 +208,23 @@ def _cmd_library_train_push(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
+    from vbes.behaviors.push_training import PushLibraryPlan, PushTrainConfig, train_push_library
+
+    base = PushTrainConfig(out=args.out, demonstrations=args.demonstrations, algo=args.algo)
+    plan = PushLibraryPlan(
+        catalogue=args.catalogue,
+        specialists=args.specialists,
+        generalist_steps=args.generalist_steps,
+        specialist_steps=args.specialist_steps,
+        warm_start=not args.no_warm_start,
+        base=base,
+    )
+    spec = train_push_library(plan)
+    print(f"library: {Path(args.out) / 'library.json'} ({len(spec.behaviors)} behaviors)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vbes",
@@ -395,6 +412,23 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
     tp.add_argument("--out", default=None, help="runs folder (default: runs/push)")
     tp.set_defaults(func=_cmd_library_train_push)
+    tl = lib_sub.add_parser(
+        "train-push-library",
+        help="train (or resume) the generalist and the specialists, then write the push library spec",
+        description="Train the generalist on all training configurations, then one specialist per "
+        "disjoint (category, pose) group (the smallest groups merged until --specialists remain), "
+        "each warm-started from the generalist unless --no-warm-start. Every run resumes from its "
+        "checkpoint; the library spec is written to OUT/library.json.",
+    )
+    tl.add_argument("--catalogue", default="push-small", help="object catalogue (default: push-small)")
+    tl.add_argument("--specialists", type=int, default=8, help="number of specialists (paper: 24; default 8)")
+    tl.add_argument("--generalist-steps", type=int, default=1_000_000, help="env steps of the generalist")
+    tl.add_argument("--specialist-steps", type=int, default=200_000, help="env steps of each specialist")
+    tl.add_argument("--demonstrations", type=int, default=100, help="engineered-pusher episodes per run")
+    tl.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default="ddpg", help="algorithm")
+    tl.add_argument("--no-warm-start", action="store_true", help="train specialists from scratch")
+    tl.add_argument("--out", default="runs/push", help="runs folder (default: runs/push)")
+    tl.set_defaults(func=_cmd_library_train_push_library)
     return parser
 
 

@@ -21,15 +21,18 @@ import csv
 import io
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import gymnasium as gym
 import numpy as np
 
 from vbes.config import ConfigError, require, to_dict
 from vbes.files import atomic_write_bytes
+
+if TYPE_CHECKING:
+    from vbes.behaviors.base import LibrarySpec as LibrarySpecType
 
 
 @dataclass
@@ -40,6 +43,8 @@ class PushTrainConfig:
     """Only training configurations of these categories (empty: all)."""
     poses: tuple[str, ...] = ()
     """Only these initial poses (``upright``, ``side``; empty: all)."""
+    groups: tuple[str, ...] = ()
+    """Only these ``category/pose`` groups, e.g. ``bottle/side`` (empty: no such filter)."""
     algo: Literal["ddpg", "td3", "sac", "tqc"] = "ddpg"
     total_steps: int = 300_000
     n_envs: int = 4
@@ -104,11 +109,12 @@ def subset_configurations(config: PushTrainConfig) -> tuple[Any, list[Any]]:
         for c in catalogue.configurations["train"]
         if (not config.categories or catalogue.category_of[c.object] in config.categories)
         and (not config.poses or c.pose in config.poses)
+        and (not config.groups or f"{catalogue.category_of[c.object]}/{c.pose}" in config.groups)
     ]
     if not confs:
         raise ConfigError(
             f"train: no training configurations of {config.catalogue} match categories={list(config.categories)} "
-            f"poses={list(config.poses)}"
+            f"poses={list(config.poses)} groups={list(config.groups)}"
         )
     return catalogue, confs
 
@@ -235,7 +241,9 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
     else:
         model = algo("MultiInputPolicy", env, **kwargs)
         if config.warm_start:
-            source = algo.load(config.warm_start)
+            if not Path(config.warm_start).is_file():
+                raise ConfigError(f"train.warm_start: {config.warm_start}: no such checkpoint")
+            source = algo.load(config.warm_start, env=env)
             check_spaces(source, env, config.warm_start)
             model.policy.load_state_dict(source.policy.state_dict())
         if config.demonstrations:
@@ -304,3 +312,86 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=1).encode())
     env.close()
     return summary
+
+
+@dataclass
+class PushLibraryPlan:
+    """The push library's runs: one generalist, then specialists on disjoint subsets."""
+
+    catalogue: str = "push-small"
+    specialists: int = 8
+    """How many specialists (paper: 24). Subsets are (category, pose) groups of the training
+    configurations, the smallest merged until this many remain."""
+    generalist_steps: int = 1_000_000
+    specialist_steps: int = 200_000
+    warm_start: bool = True
+    """Specialists start from the generalist's weights (as the issue allows; it is recorded)."""
+    base: PushTrainConfig = field(default_factory=PushTrainConfig)
+    """Settings shared by every run (name, catalogue, subset and steps are set per run)."""
+
+
+def specialist_subsets(catalogue: Any, count: int) -> list[list[tuple[str, str]]]:
+    """Disjoint groups of (category, pose) covering the training configurations: one group
+    per (category, pose), the two smallest merged repeatedly until ``count`` remain."""
+    sizes: dict[tuple[str, str], int] = {}
+    for c in catalogue.configurations["train"]:
+        key = (catalogue.category_of[c.object], c.pose)
+        sizes[key] = sizes.get(key, 0) + 1
+    groups = [([k], n) for k, n in sorted(sizes.items())]
+    while len(groups) > max(1, count):
+        groups.sort(key=lambda g: (g[1], g[0]))
+        (a, na), (b, nb) = groups[0], groups[1]
+        groups = [(sorted(a + b), na + nb), *groups[2:]]
+    return sorted(g for g, _ in groups)
+
+
+def plan_runs(plan: PushLibraryPlan) -> list[PushTrainConfig]:
+    """Train configs for the generalist and each specialist, in training order."""
+    from vbes.objects.catalogue import build_catalogue, catalogue_config
+    from vbes.sim.settle import SettleCheck
+
+    catalogue = build_catalogue(catalogue_config(plan.catalogue), validator=SettleCheck())
+    base = to_dict(plan.base)
+    base.update(catalogue=plan.catalogue, categories=(), poses=(), groups=())
+    base = {k: tuple(v) if isinstance(v, list) else v for k, v in base.items()}
+    runs = [PushTrainConfig(**{**base, "name": "generalist", "total_steps": plan.generalist_steps})]
+    generalist_policy = str(Path(plan.base.out) / "generalist" / "checkpoint.zip")
+    for i, group in enumerate(specialist_subsets(catalogue, plan.specialists)):
+        label = "+".join(f"{c}-{p}" if p != "upright" else c for c, p in group)
+        runs.append(
+            PushTrainConfig(
+                **{
+                    **base,
+                    "name": f"specialist-{i:02d}-{label}",
+                    "groups": tuple(f"{c}/{p}" for c, p in group),
+                    "total_steps": plan.specialist_steps,
+                    "warm_start": generalist_policy if plan.warm_start else None,
+                }
+            )
+        )
+    return runs
+
+
+def train_push_library(plan: PushLibraryPlan, progress: bool = True) -> LibrarySpecType:
+    """Train (or resume) every run of the plan in order, then write and return the library
+    spec: the generalist, the specialists and the engineered pushers."""
+    from vbes.behaviors.base import BehaviorSpec, LibrarySpec
+    from vbes.behaviors.push import scripted_push_library_spec
+
+    members = []
+    for run in plan_runs(plan):
+        summary = train_push(run, progress=progress)
+        print(json.dumps(summary))
+        members.append(
+            BehaviorSpec(
+                run.name, "sb3-policy", {"checkpoint": str(Path(run.out) / run.name / "policy.zip"), "algo": run.algo}
+            )
+        )
+    spec = LibrarySpec(
+        name=f"push-{plan.catalogue}",
+        task="push",
+        behaviors=members + scripted_push_library_spec().behaviors,
+        description=f"generalist + {plan.specialists} specialists trained on {plan.catalogue}, plus engineered pushers",
+    )
+    spec.save(Path(plan.base.out) / "library.json")
+    return spec
