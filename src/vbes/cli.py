@@ -225,6 +225,13 @@ def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_push_training(args: argparse.Namespace) -> int:
+    from vbes.bench.push_training import bench_push_training, format_results
+
+    print(format_results(bench_push_training(args.steps, args.catalogue)))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vbes",
@@ -267,6 +274,16 @@ def build_parser() -> argparse.ArgumentParser:
     bobj.add_argument("catalogues", nargs="*", default=["grasp-small", "push-small"], help="catalogue presets")
     bobj.add_argument("--workers", type=int, default=2, help="build processes (default: 2)")
     bobj.set_defaults(func=_cmd_bench_objects)
+    bpt = bench_sub.add_parser(
+        "push-training",
+        help="push-policy training throughput vs the single-env 1:1 DDPG+HER setting",
+        description="Train the push recipe (4 envs, 2 gradient steps per vector step) and the baseline "
+        "(1 env, 1 gradient step per env step) for --steps env steps each on the same catalogue; print "
+        "env and gradient steps per second and their ratio (the time before learning starts included).",
+    )
+    bpt.add_argument("--steps", type=int, default=3000, help="env steps per configuration (default: 3000)")
+    bpt.add_argument("--catalogue", default="push-small", help="object catalogue (default: push-small)")
+    bpt.set_defaults(func=_cmd_bench_push_training)
 
     objects = sub.add_parser("objects", help="object catalogues: list, build, import meshes, gallery")
     obj_sub = objects.add_subparsers(dest="objects", required=True, metavar="ACTION")
