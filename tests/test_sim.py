@@ -324,3 +324,20 @@ def test_objects_have_equal_mass_and_rest_on_the_table():
         assert abs(bottom - raw.config.scene.table_height) < 0.003
         assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "goal") == raw.scene.goal_site
     env.close()
+
+
+def test_push_env_blocks_the_fingers_closed():
+    env = gym.make(ENV_IDS["push"])
+    raw = env.unwrapped
+    assert raw.config.control.block_fingers
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.array([0.0, 0.0, 0.0, 1.0], dtype=np.float32))  # "open" is ignored
+    assert np.all(raw.abstract_state().finger_pos < 0.005)
+    free = gym.make(ENV_IDS["push"], control={"block_fingers": False})
+    free.reset(seed=0)
+    for _ in range(5):
+        free.step(np.array([0.0, 0.0, 0.0, 1.0], dtype=np.float32))
+    assert np.all(free.unwrapped.abstract_state().finger_pos > 0.04)
+    env.close()
+    free.close()

@@ -70,6 +70,9 @@ class ControlConfig:
     max_drot: float = 0.25
     """Largest angle change per step in ``delta`` mode (radians)."""
     fixed_yaw: float = 0.0
+    block_fingers: bool = False
+    """Hold the fingers closed and ignore the action's finger entry (as gymnasium-robotics'
+    FetchPush does): pushing needs no fingers, and a policy then need not learn to close them."""
     substeps: int = 20
     """Physics steps per control step (20 x 2 ms = 25 Hz)."""
 
@@ -211,6 +214,7 @@ class TabletopEnv(gym.Env):
         table = cfg.scene.table_top_center
         self._table = table
         self._home = table + np.asarray(cfg.task.gripper_home)
+        self._start_fingers = 0.0 if cfg.control.block_fingers else 1.0
         self._home_rot = geometry.gripper_rotation(cfg.control.fixed_yaw, math.pi / 2)
         self._workspace_lo = table + [-0.45, -0.55, 0.0]
         self._workspace_hi = table + [0.45, 0.55, 0.6]
@@ -265,7 +269,7 @@ class TabletopEnv(gym.Env):
         """Physics state with the arm at rest at the home pose (computed once per model)."""
         m = scene.model
         d = mujoco.MjData(m)
-        self._apply_target(scene, d, self._home, self._home_rot, 1.0)
+        self._apply_target(scene, d, self._home, self._home_rot, self._start_fingers)
         # Park the object far from the arm while the arm settles.
         d.qpos[scene.object_qpos : scene.object_qpos + 3] = self._table + [0.0, 0.0, 0.3]
         mujoco.mj_forward(m, d)
@@ -316,7 +320,7 @@ class TabletopEnv(gym.Env):
         self._target_rot = self._home_rot.copy()
         self._target_quat = geometry.matrix_to_quat(self._target_rot)
         self._grip_offset = self._target_rot @ GRIP_OFFSET
-        self._fingers = 1.0
+        self._fingers = self._start_fingers
         self._apply_target(scene, d, self._target_pos, self._target_rot, self._fingers)
 
         task = self.config.task
@@ -397,7 +401,8 @@ class TabletopEnv(gym.Env):
                 yaw + d_ang[0], float(np.clip(el + d_ang[1], 0.0, math.pi / 2)), roll + d_ang[2]
             )
             self._target_quat = None
-        self._fingers = (a[-1] + 1.0) / 2.0
+        if not ctl.block_fingers:
+            self._fingers = (a[-1] + 1.0) / 2.0
         v = self._v
         if self._target_quat is None:
             self._target_quat = geometry.matrix_to_quat(self._target_rot)
@@ -617,7 +622,7 @@ def _set_state(m: mujoco.MjModel, d: mujoco.MjData, state: np.ndarray) -> None:
 
 
 def push_config() -> EnvConfig:
-    return EnvConfig(task=push_task())
+    return EnvConfig(task=push_task(), control=ControlConfig(block_fingers=True))
 
 
 def grasp_config() -> EnvConfig:
