@@ -58,7 +58,9 @@ class ScriptedPusher(Behavior):
         rel = state.grip_pos[:2] - state.object_centroid[:2]
         along = float(rel @ direction)
         lateral = float(np.linalg.norm(rel - along * direction))
-        if along > -self.radius * 0.6 or lateral > p.lateral_tolerance:
+        # re-approach only once the gripper has passed the centroid or drifted sideways (a long
+        # object is first touched well inside its box radius: do not back off while closing in)
+        if along > -0.02 or lateral > p.lateral_tolerance:
             high = state.box_center[2] + state.box_half_extents[2] + 0.03
             far = float(np.linalg.norm(state.grip_pos[:2] - behind))
             target_z = z if far < 0.015 else max(high, z)
