@@ -152,8 +152,10 @@ def test_top_grasp_lifts_a_can_and_a_side_grasp_lifts_a_bowl_by_its_rim():
     env = gym.make(ENV_IDS["grasp"])
     lib = {b.name: b for b in build_library(grasp_library_spec())}
     can = default_objects()[1]
-    result = run_episode(env, lib["top-y000-d10"], seed=3, options={"object": can})
+    top = lib["top-y000-d10"]
+    result = run_episode(env, top, seed=3, options={"object": can})
     assert result.success and result.final_distance < 0.05 and result.steps == 100
+    assert top.done  # carried to the goal and holding
     bowl = procedural_object("bowl", 2)
     result = run_episode(env, lib["right-e45-d10"], seed=3, options={"object": bowl})
     assert result.success, result

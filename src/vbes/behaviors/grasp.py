@@ -95,6 +95,11 @@ class GraspController(Behavior):
         self.carry = self.grasp + (state.goal - state.box_center)
         self.phase, self.steps_in_phase = "pregrasp", 0
 
+    @property
+    def done(self) -> bool:
+        """True once the object has been carried to the goal and is being held there."""
+        return getattr(self, "phase", "") == "hold"
+
     def _next(self, phase: str) -> None:
         self.phase, self.steps_in_phase = phase, 0
 
@@ -110,11 +115,14 @@ class GraspController(Behavior):
                 self._next("close")
         elif self.phase == "close" and self.steps_in_phase > self.params.close_steps:
             self._next("carry")
+        elif self.phase == "carry" and np.linalg.norm(state.grip_pos - self.carry) < 0.01:
+            self._next("hold")
         target, fingers, step = {
             "pregrasp": (self.pre, 1.0, None),
             "approach": (self.grasp, 1.0, 0.02),
             "close": (self.grasp, 0.0, 0.0),
             "carry": (self.carry, 0.0, self.params.carry_step),
+            "hold": (self.carry, 0.0, self.params.carry_step),
         }[self.phase]
         if step == 0.0:
             target, step = state.grip_pos, None  # hold still while the fingers close
