@@ -190,14 +190,11 @@ def _cmd_library_train_push(args: argparse.Namespace) -> int:
     import json
 
     from vbes.behaviors.push_training import PushTrainConfig, train_push
-    from vbes.config import deep_merge, from_dict, to_dict
+    from vbes.config import deep_merge, from_dict, read_json, to_dict
 
     base = to_dict(PushTrainConfig())
     if args.config:
-        try:
-            base = deep_merge(base, json.loads(Path(args.config).read_text()))
-        except (OSError, json.JSONDecodeError) as err:
-            raise ConfigError(f"{args.config}: cannot read a JSON train config ({err})") from None
+        base = deep_merge(base, read_json(args.config))
     cli = {k: v for k, v in vars(args).items() if k in base and v is not None}
     for key in ("categories", "poses"):
         if key in cli:

@@ -116,6 +116,22 @@ def require(condition: bool, field: str, expected: str, value: Any) -> None:
         raise ConfigError(f"{field}: expected {expected}, got {value!r}")
 
 
+def read_json(path: Any, missing: str = "no such file") -> Any:
+    """Parse a JSON file; a missing file or bad JSON is a one-line ConfigError naming it."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: {missing}") from None
+    except OSError as err:
+        raise ConfigError(f"{path}: unreadable ({err.strerror})") from None
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"{path}: invalid JSON ({err.msg} at line {err.lineno})") from None
+
+
 def deep_merge(base: dict[str, Any], *overrides: dict[str, Any]) -> dict[str, Any]:
     """``base`` with each override applied in turn; nested dicts merge key by key.
 

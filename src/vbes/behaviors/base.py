@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from vbes.config import ConfigError, from_dict, to_dict
+from vbes.config import ConfigError, from_dict, read_json, to_dict
 from vbes.files import atomic_write_bytes
 from vbes.sim.env import AbstractState, ControlConfig
 
@@ -122,12 +122,7 @@ class LibrarySpec:
     @staticmethod
     def load(path: Path) -> LibrarySpec:
         path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"{path}: no such library spec") from None
-        except json.JSONDecodeError as err:
-            raise ConfigError(f"{path}: invalid JSON ({err.msg} at line {err.lineno})") from None
+        data = read_json(path, missing="no such library spec")
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: expected a JSON object with name, task, behaviors")
         if data.get("version") != SPEC_VERSION:

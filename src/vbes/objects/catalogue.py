@@ -29,7 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vbes import geometry
-from vbes.config import ConfigError, from_dict, require
+from vbes.config import ConfigError, from_dict, read_json, require
 from vbes.files import atomic_write_bytes, cache_dir
 from vbes.objects.collision import DecompositionConfig
 from vbes.objects.families import FAMILIES
@@ -125,11 +125,7 @@ def catalogue_config(name_or_path: str) -> CatalogueConfig:
         path = Path(name_or_path)
         if not path.is_file():
             raise ConfigError(f"catalogue {name_or_path!r}: not a preset ({', '.join(PRESETS)}) nor a JSON file")
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as err:
-            raise ConfigError(f"{path}: invalid JSON ({err.msg} at line {err.lineno})") from None
-        config = from_dict(CatalogueConfig, data, f"{path}")
+        config = from_dict(CatalogueConfig, read_json(path), f"{path}")
     config.validate()
     return config
 

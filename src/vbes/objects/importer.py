@@ -24,7 +24,7 @@ from typing import Any, Literal
 import numpy as np
 import trimesh
 
-from vbes.config import ConfigError, require
+from vbes.config import ConfigError, read_json, require
 from vbes.files import atomic_write_bytes
 from vbes.objects.collision import DecompositionConfig, pack_pieces, unpack_pieces
 from vbes.objects.meshes import MAX_SIZE, MIN_SIZE, CheckedMesh, MeshError, check_mesh, load_mesh_file, to_object
@@ -252,12 +252,7 @@ def load_imported_object(path: Path) -> ObjectModel:
 def read_manifest(folder: Path) -> list[dict[str, Any]]:
     """The accepted objects of an imported set, with one-line errors for a broken manifest."""
     path = Path(folder) / "manifest.json"
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: missing; is {folder} a folder written by `vbes objects import`?") from None
-    except json.JSONDecodeError as err:
-        raise ConfigError(f"{path}: invalid JSON ({err.msg} at line {err.lineno})") from None
+    data = read_json(path, missing=f"missing; is {folder} a folder written by `vbes objects import`?")
     if not isinstance(data, dict) or data.get("version") != MANIFEST_VERSION:
         raise ConfigError(f"{path}: version: expected {MANIFEST_VERSION}, got {data.get('version')!r}")
     entries = data.get("objects")
