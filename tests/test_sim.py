@@ -341,3 +341,13 @@ def test_push_env_blocks_the_fingers_closed():
     assert np.all(free.unwrapped.abstract_state().finger_pos > 0.04)
     env.close()
     free.close()
+
+
+def test_abstract_state_carries_the_observation_only_when_asked():
+    env = gym.make(ENV_IDS["push"])
+    obs, _ = env.reset(seed=0)
+    raw = env.unwrapped
+    assert raw.abstract_state().observation is None
+    obs, *_ = env.step(np.zeros(4, dtype=np.float32))
+    assert np.array_equal(raw.abstract_state(observation=True).observation, obs["observation"])
+    env.close()

@@ -127,7 +127,7 @@ def _cmd_objects_settle(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from vbes.objects.families import FAMILIES
+    from vbes.objects.catalogue import rest_poses
     from vbes.sim.settle import SettleCheck
 
     check = SettleCheck()
@@ -135,8 +135,7 @@ def _cmd_objects_settle(args: argparse.Namespace) -> int:
         catalogue = _catalogue(name, args, progress=False)
         rows: dict[str, list] = {}
         for obj in tqdm(list(catalogue.objects.values()), desc=f"settle {name}", unit="obj"):
-            tilted = obj.category in FAMILIES and FAMILIES[obj.category].tilted
-            for pose in ("upright", "side") if tilted else ("upright",):
+            for pose in rest_poses(obj):
                 rows.setdefault(f"{obj.category}/{pose}", []).append(check.run(obj, pose))
         print(f"catalogue {name}: drop {check.drop_height * 100:.0f} cm, limit {check.max_steps} control steps")
         print(f"{'category/pose':<18} {'drops':>5} {'failed':>6}  settled step median/max  penetration max mm")

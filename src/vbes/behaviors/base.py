@@ -39,6 +39,8 @@ class Behavior(ABC):
     """Dataclass of this kind's parameters."""
     task: ClassVar[str] = "any"
     """Task the kind is made for (``grasp``, ``push`` or ``any``)."""
+    needs_observation: ClassVar[bool] = False
+    """Whether ``reset``/``act`` read ``state.observation`` (the env then computes it)."""
 
     def __init__(self, name: str, params: Any) -> None:
         self.name = name

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -73,12 +74,11 @@ class ScriptedPusher(Behavior):
 class PolicyParams:
     checkpoint: str = ""
     """The ``policy.zip`` of a ``vbes library train-push`` run."""
-    algo: str = "ddpg"
-    """Its algorithm: ddpg, td3, sac or tqc."""
+    algo: Literal["ddpg", "td3", "sac", "tqc"] = "ddpg"
+    """Its algorithm."""
 
     def validate(self, field: str = "params") -> None:
         require(bool(self.checkpoint), f"{field}.checkpoint", "a checkpoint path", self.checkpoint)
-        require(self.algo in ("ddpg", "td3", "sac", "tqc"), f"{field}.algo", "ddpg, td3, sac or tqc", self.algo)
 
 
 @register("sb3-policy")
@@ -87,6 +87,7 @@ class PolicyBehavior(Behavior):
 
     Params = PolicyParams
     task = "push"
+    needs_observation = True
     params: PolicyParams
 
     def reset(self, state: AbstractState, control: ControlConfig) -> None:

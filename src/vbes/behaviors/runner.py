@@ -25,12 +25,13 @@ def run_episode(
     With ``frames``, append ``env.render()`` after the reset and every step."""
     raw = env.unwrapped
     env.reset(seed=seed, options=options)
-    behavior.reset(raw.abstract_state(), raw.config.control)
+    full = behavior.needs_observation
+    behavior.reset(raw.abstract_state(full), raw.config.control)
     if frames is not None:
         frames.append(env.render())
     steps, info = 0, {"is_success": 0.0, "distance": float("nan"), "blowup": False}
     while True:
-        _, _, terminated, truncated, info = env.step(behavior.act(raw.abstract_state()))
+        _, _, terminated, truncated, info = env.step(behavior.act(raw.abstract_state(full)))
         steps += 1
         if frames is not None:
             frames.append(env.render())

@@ -142,7 +142,7 @@ class Configuration:
     @property
     def tilt(self) -> np.ndarray:
         """Rotation applied in the object frame before the yaw (identity when upright)."""
-        return np.eye(3) if self.pose == "upright" else geometry.rot_x(math.pi / 2)
+        return pose_tilt(self.pose)
 
 
 @dataclass(frozen=True)
@@ -281,8 +281,7 @@ def draw_configurations(
             if len(out) == count:
                 break
             obj = objects[j]
-            tiltable = obj.category in FAMILIES and FAMILIES[obj.category].tilted
-            side = tiltable and rng.random() < config.side_fraction
+            side = len(rest_poses(obj)) > 1 and rng.random() < config.side_fraction
             scale = float(rng.uniform(*config.scale_range))
             out.append(
                 Configuration(
@@ -295,9 +294,17 @@ def draw_configurations(
     return out
 
 
-def _poses(obj: ObjectModel) -> list[Pose]:
+def rest_poses(obj: ObjectModel) -> list[Pose]:
+    """The poses an object is placed in: upright, and lying on its side for tilt-able families."""
     tilted = obj.category in FAMILIES and FAMILIES[obj.category].tilted
     return ["upright", "side"] if tilted else ["upright"]
+
+
+def pose_tilt(pose: str) -> np.ndarray:
+    """Rotation of a rest pose in the object frame (applied before the yaw)."""
+    if pose not in ("upright", "side"):
+        raise ValueError(f"pose: expected upright or side, got {pose!r}")
+    return np.eye(3) if pose == "upright" else geometry.rot_x(math.pi / 2)
 
 
 def _validation_path(obj: ObjectModel, validator: Validator) -> Path:
@@ -312,7 +319,7 @@ def _validate(obj: ObjectModel, validator: Validator) -> str | None:
         except (ValueError, KeyError):
             path.unlink(missing_ok=True)
     reason = None
-    for pose in _poses(obj):
+    for pose in rest_poses(obj):
         reason = validator(obj, pose)
         if reason is not None:
             reason = f"{pose}: {reason}"

@@ -466,8 +466,9 @@ class TabletopEnv(gym.Env):
         return -(dist >= self.config.task.distance_threshold).astype(np.float32)
 
     # ------------------------------------------------------------------- observations
-    def abstract_state(self) -> AbstractState:
-        """The current abstract state (copies, safe to keep)."""
+    def abstract_state(self, observation: bool = False) -> AbstractState:
+        """The current abstract state (copies, safe to keep); with ``observation``, also the
+        flat observation vector (learned policies need it; it costs most of this call)."""
         if self.data is None:
             raise RuntimeError("abstract_state() called before reset()")
         v = self._v
@@ -481,7 +482,7 @@ class TabletopEnv(gym.Env):
             box_center=center,
             box_half_extents=half,
             goal=self._goal.copy(),
-            observation=self._observation_vector(center, half),
+            observation=self._observation_vector(center, half) if observation else None,
         )
 
     def _object_box(self) -> tuple[np.ndarray, np.ndarray]:

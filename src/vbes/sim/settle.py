@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from vbes import geometry
+from vbes.objects.catalogue import pose_tilt
 from vbes.objects.model import ObjectModel
 from vbes.sim.cameras import CameraRig, CameraRigConfig, ViewSpec
 from vbes.sim.scene import GRIP_OFFSET, SceneConfig, SceneModel, build_scene
@@ -82,8 +83,7 @@ class SettleCheck:
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, nstep=400)
 
-        tilt = np.eye(3) if pose == "upright" else geometry.rot_x(math.pi / 2)
-        R = geometry.rot_z(yaw) @ tilt
+        R = geometry.rot_z(yaw) @ pose_tilt(pose)
         lowest = float((obj.hull_vertices @ R.T)[:, 2].min())
         d.qpos[q : q + 3] = [table[0], table[1], table[2] - lowest + self.drop_height]
         d.qpos[q + 3 : q + 7] = geometry.matrix_to_quat(R)
