@@ -100,3 +100,111 @@ def test_push_library_plan_trains_generalist_and_disjoint_specialists(tmp_path):
     assert len(spec.behaviors) == 3 + 6  # generalist, 2 specialists, 6 engineered pushers
     again = LibrarySpec.load(tmp_path / "library.json")
     assert [b.name for b in build_library(again)][:3] == [r.name for r in runs]
+
+
+def test_goal_features_match_an_independent_computation():
+    import numpy as np
+    import torch
+
+    from vbes.behaviors.policies import GoalFeatures
+    from vbes.sim.env import OBS_SLICES, unpack_observation
+
+    env = gym.make(ENV_IDS["push"])
+    obs, _ = env.reset(seed=3, options={"object": 0})
+    table = env.unwrapped.config.scene.table_top_center
+    extractor = GoalFeatures(env.observation_space, table_center=tuple(table), position_scale=0.1)
+    batch = {k: torch.as_tensor(v)[None] for k, v in obs.items()}
+    feats = extractor(batch)[0].numpy()
+    assert feats.shape == (extractor.features_dim,) == (len(obs["observation"]) + 12,)
+    n = len(obs["observation"])
+    parts = unpack_observation(obs["observation"])
+    head = unpack_observation(feats[:n])
+    np.testing.assert_allclose(head["grip_pos"], (parts["grip_pos"] - table) * 10, atol=1e-5)
+    np.testing.assert_allclose(head["object_rel_pos"], parts["object_rel_pos"] * 10, atol=1e-5)
+    np.testing.assert_allclose(head["object_quat"], parts["object_quat"], atol=1e-6)  # unitless: untouched
+    goal_minus_object = (obs["desired_goal"] - obs["achieved_goal"]) * 10
+    np.testing.assert_allclose(feats[n + 6 : n + 9], goal_minus_object, atol=1e-5)
+    goal_minus_grip = (obs["desired_goal"] - obs["observation"][OBS_SLICES["grip_pos"]]) * 10
+    np.testing.assert_allclose(feats[n + 9 :], goal_minus_grip, atol=1e-5)
+    env.close()
+
+
+def test_demonstrations_are_successful_full_episodes_and_bc_pulls_the_actor_to_them():
+    import torch
+    from stable_baselines3 import HerReplayBuffer
+
+    from vbes.behaviors.policies import DDPGBC
+    from vbes.behaviors.push_training import _demo_arrays, collect_demonstrations
+
+    catalogue, confs = subset_configurations(PushTrainConfig(catalogue="push-tiny", categories=("can",)))
+    demos = collect_demonstrations(catalogue, confs, episodes=2, seed=0)
+    assert len(demos) == 2
+    for episode in demos:
+        assert len(episode) == 50 and not episode[-1]["term"] and episode[-1]["trunc"]
+        assert max(step["reward"] for step in episode) == 0.0  # the goal was reached (sparse reward 0)
+    observations, actions = _demo_arrays(demos)
+    assert actions.shape == (100, 4) and observations["observation"].shape[0] == 100
+
+    env = gym.make(ENV_IDS["push"])
+    model = DDPGBC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=0,
+        batch_size=32,
+        policy_kwargs={"net_arch": [32, 32]},
+        seed=0,
+    )
+    from stable_baselines3.common.logger import configure
+
+    from vbes.behaviors.push_training import _add_demonstrations
+
+    model.set_logger(configure(None, []))
+    assert _add_demonstrations(model, demos, n_envs=1) == 100
+    # without the Q-filter and with a negligible RL term, the actor loss is plain BC
+    model.set_demonstrations(observations, actions, alpha=1e-6, q_filter=False)
+    obs_t = {k: torch.as_tensor(v) for k, v in observations.items()}
+
+    def gap() -> float:
+        with torch.no_grad():
+            return float(((model.actor(obs_t) - torch.as_tensor(actions)) ** 2).sum(1).mean())
+
+    before = gap()
+    model.train(gradient_steps=300, batch_size=32)
+    assert gap() < 0.3 * before
+    env.close()
+
+
+def test_bc_with_sac_is_refused():
+    with pytest.raises(ConfigError, match=r"train\.bc_alpha"):
+        PushTrainConfig(algo="sac", demonstrations=10).validate()
+    PushTrainConfig(algo="sac", demonstrations=10, bc_alpha=0).validate()
+
+
+def test_zoo_add_records_success_and_retrain_refuses_unknown_or_existing(tiny_run, tmp_path, monkeypatch):
+    from vbes.behaviors import zoo
+    from vbes.behaviors.evaluate import library_spec
+
+    config, _ = tiny_run
+    monkeypatch.setenv("VBES_ZOO_DIR", str(tmp_path / "zoo"))
+    with pytest.raises(ConfigError, match="no push policies"):
+        library_spec("push-zoo")
+    with pytest.raises(ConfigError, match="not a finished vbes train-push run"):
+        zoo.add(tmp_path)
+    dest = zoo.add(Path(config.out) / "tiny", seeds=1, workers=1)
+    card = json.loads((dest / "card.json").read_text())
+    success = card["success_on_training_configurations"]
+    configurations = len(subset_configurations(config)[1])
+    assert success["n"] == configurations and 0 <= success["successes"] <= configurations
+    assert card["seed"] == config.seed and card["command"] == "vbes library zoo retrain tiny --out runs/zoo-retrain"
+    assert json.loads((dest / "config.json").read_text())["categories"] == ["can", "bowl"]
+    spec = library_spec("push-zoo")
+    assert spec.behaviors[0].params["checkpoint"] == "zoo:push/tiny/policy.zip" and len(spec.behaviors) == 7
+    policy = make_behavior(spec.behaviors[0])
+    env = gym.make(ENV_IDS["push"])
+    assert run_episode(env, policy, seed=0, options={"object": 0}).steps == 50  # zoo: paths resolve
+    env.close()
+    with pytest.raises(ConfigError, match="no entry 'nope'"):
+        zoo.retrain("nope", str(tmp_path / "retrain"))
+    with pytest.raises(ConfigError, match="already there"):
+        zoo.retrain("tiny", config.out)

@@ -207,7 +207,7 @@ def _cmd_library_train_push(args: argparse.Namespace) -> int:
 def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
     from vbes.behaviors.push_training import PushLibraryPlan, PushTrainConfig, train_push_library
 
-    base = PushTrainConfig(out=args.out, demonstrations=args.demonstrations, algo=args.algo)
+    base = PushTrainConfig(out=args.out, demonstrations=args.demonstrations, algo=args.algo, bc_alpha=args.bc_alpha)
     plan = PushLibraryPlan(
         catalogue=args.catalogue,
         specialists=args.specialists,
@@ -420,6 +420,19 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--gradient-steps", dest="gradient_steps", type=int, default=None, help="per vector step")
     tp.add_argument("--demonstrations", type=int, default=None, help="engineered-pusher episodes to seed the buffer")
     tp.add_argument("--warm-start", dest="warm_start", default=None, help="checkpoint to initialise from")
+    tp.add_argument(
+        "--bc-alpha",
+        dest="bc_alpha",
+        type=float,
+        default=None,
+        help="RL-term weight against the Q-filtered BC term on the demonstrations (0: no BC; default 2.5)",
+    )
+    tp.add_argument(
+        "--features",
+        choices=["goal", "flat"],
+        default=None,
+        help="policy inputs: goal = table-centred + goal-relative (default), flat = SB3's concatenation",
+    )
     tp.add_argument("--eval-every", dest="eval_every", type=int, default=None, help="env steps between evaluations")
     tp.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=None, help="env steps")
     tp.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
@@ -437,12 +450,67 @@ def build_parser() -> argparse.ArgumentParser:
     tl.add_argument("--specialists", type=int, default=8, help="number of specialists (paper: 24; default 8)")
     tl.add_argument("--generalist-steps", type=int, default=1_000_000, help="env steps of the generalist")
     tl.add_argument("--specialist-steps", type=int, default=200_000, help="env steps of each specialist")
-    tl.add_argument("--demonstrations", type=int, default=100, help="engineered-pusher episodes per run")
+    tl.add_argument(
+        "--demonstrations", type=int, default=300, help="successful engineered-pusher episodes per run (default 300)"
+    )
+    tl.add_argument("--bc-alpha", type=float, default=2.5, help="RL-term weight against the BC term (0: no BC)")
     tl.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default="ddpg", help="algorithm")
     tl.add_argument("--no-warm-start", action="store_true", help="train specialists from scratch")
     tl.add_argument("--out", default="runs/push", help="runs folder (default: runs/push)")
     tl.set_defaults(func=_cmd_library_train_push_library)
+
+    zoo = lib_sub.add_parser(
+        "zoo",
+        help="the model zoo of shipped push policies: list, add a finished run, retrain one",
+        description="Shipped policies live in src/vbes/zoo/push/<name>/ with their config, seed, training "
+        "curve, measured success and retrain command; the library 'push-zoo' holds them all.",
+    )
+    zoo_sub = zoo.add_subparsers(dest="zoo_cmd", required=True, metavar="ACTION")
+    zl = zoo_sub.add_parser("list", help="the entries, their steps and measured success")
+    zl.set_defaults(func=_cmd_zoo_list)
+    za = zoo_sub.add_parser("add", help="measure a finished train-push run and copy it into the zoo")
+    za.add_argument("run", help="the run folder (OUT/NAME of vbes library train-push)")
+    za.add_argument("--name", default=None, help="entry name (default: the run's name)")
+    za.add_argument("--seeds", type=int, default=3, help="episodes per training configuration measured (default 3)")
+    za.add_argument("--workers", type=int, default=2, help="evaluation processes (default 2)")
+    za.set_defaults(func=_cmd_zoo_add)
+    zr = zoo_sub.add_parser("retrain", help="train an entry's recorded config from scratch")
+    zr.add_argument("name", help="zoo entry")
+    zr.add_argument("--out", default="runs/zoo-retrain", help="runs folder (default: runs/zoo-retrain)")
+    zr.set_defaults(func=_cmd_zoo_retrain)
     return parser
+
+
+def _cmd_zoo_list(args: argparse.Namespace) -> int:
+    from vbes.behaviors import zoo
+
+    cards = zoo.entries("push")
+    if not cards:
+        print(f"the zoo is empty ({zoo.zoo_dir() / 'push'})")
+    for name, card in cards.items():
+        r = card["success_on_training_configurations"]
+        print(
+            f"{name:<40} {card['algo']:<5} {card['steps']:>8} steps  success {r['rate']:.3f} "
+            f"[{r['ci95_low']:.3f}, {r['ci95_high']:.3f}] (n={r['n']})"
+        )
+    return 0
+
+
+def _cmd_zoo_add(args: argparse.Namespace) -> int:
+    from vbes.behaviors import zoo
+
+    dest = zoo.add(Path(args.run), args.name, seeds=args.seeds, workers=args.workers)
+    print(f"added: {dest}")
+    return 0
+
+
+def _cmd_zoo_retrain(args: argparse.Namespace) -> int:
+    import json
+
+    from vbes.behaviors import zoo
+
+    print(json.dumps(zoo.retrain(args.name, args.out), indent=1))
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -31,7 +31,14 @@ from vbes.config import ConfigError
 from vbes.evaluation.stats import Rate
 from vbes.files import atomic_write_bytes
 
-LIBRARIES = {"grasp-30": grasp_library_spec, "push-scripted": scripted_push_library_spec}
+
+def _push_zoo() -> LibrarySpec:
+    from vbes.behaviors.zoo import push_library_spec
+
+    return push_library_spec()
+
+
+LIBRARIES = {"grasp-30": grasp_library_spec, "push-scripted": scripted_push_library_spec, "push-zoo": _push_zoo}
 
 
 def library_spec(name_or_path: str) -> LibrarySpec:
@@ -136,7 +143,10 @@ def evaluate_library(
     workers: int = 2,
     max_configurations: int | None = None,
     progress: bool = True,
+    subset: Any = None,
 ) -> EvalResult:
+    """Every behavior of ``spec`` on the ``split`` configurations (only those in ``subset``,
+    a :class:`~vbes.behaviors.push_training.PushTrainConfig`, when given) x ``seeds``."""
     from vbes.objects.catalogue import build_catalogue, catalogue_config
     from vbes.sim.settle import SettleCheck
 
@@ -144,10 +154,15 @@ def evaluate_library(
     if split not in ("train", "test"):
         raise ConfigError(f"split: expected train or test, got {split!r}")
     catalogue = build_catalogue(catalogue_config(catalogue_name), validator=SettleCheck(), workers=workers)
-    count = len(catalogue.configurations[split])  # type: ignore[index]
+    confs = catalogue.configurations[split]  # type: ignore[index]
+    indices = list(range(len(confs)))
+    if subset is not None:
+        from vbes.behaviors.push_training import in_subset
+
+        indices = [i for i in indices if in_subset(subset, catalogue.category_of[confs[i].object], confs[i].pose)]
     if max_configurations is not None:
-        count = min(count, max_configurations)
-    jobs = [(ci, k) for k in range(seeds) for ci in range(count)]
+        indices = indices[:max_configurations]
+    jobs = [(ci, k) for k in range(seeds) for ci in indices]
     chunks = [jobs[i :: max(1, workers * 4)] for i in range(max(1, workers * 4))]
     chunks = [c for c in chunks if c]
     spec_dict = dataclasses.asdict(spec)

@@ -5,7 +5,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -59,9 +58,12 @@ class ScriptedPusher(Behavior):
         rel = state.grip_pos[:2] - state.object_centroid[:2]
         along = float(rel @ direction)
         lateral = float(np.linalg.norm(rel - along * direction))
-        # re-approach only once the gripper has passed the centroid or drifted sideways (a long
-        # object is first touched well inside its box radius: do not back off while closing in)
-        if along > -0.02 or lateral > p.lateral_tolerance:
+        # re-approach only once the gripper has passed the centroid, drifted sideways or is not
+        # down at push height (a long object is first touched well inside its box radius: do not
+        # back off while closing in; a gripper that starts above a wide object must not push
+        # down onto it)
+        low = float(state.grip_pos[2]) < z + 0.015
+        if along > -0.02 or lateral > p.lateral_tolerance or not low:
             high = state.box_center[2] + state.box_half_extents[2] + 0.03
             far = float(np.linalg.norm(state.grip_pos[:2] - behind))
             target_z = z if far < 0.015 else max(high, z)
@@ -73,7 +75,8 @@ class ScriptedPusher(Behavior):
 @dataclass
 class PolicyParams:
     checkpoint: str = ""
-    """The ``policy.zip`` of a ``vbes library train-push`` run."""
+    """The ``policy.zip`` of a ``vbes library train-push`` run (``zoo:push/<name>/policy.zip``
+    for one shipped in the model zoo)."""
     algo: Literal["ddpg", "td3", "sac", "tqc"] = "ddpg"
     """Its algorithm."""
 
@@ -116,12 +119,13 @@ class PolicyBehavior(Behavior):
 def load_policy(path: str, algo: str):
     """Load a saved SB3 policy (``policy.zip`` of a training run; no replay buffer, no env
     needed) with a one-line error for a missing or unreadable file."""
-    from vbes.behaviors.push_training import policy_class
+    from vbes.behaviors.policies import policy_class
+    from vbes.behaviors.zoo import resolve
 
-    if not Path(path).is_file():
+    if not resolve(path).is_file():
         raise ConfigError(f"{path}: no such policy checkpoint")
     try:
-        return policy_class(algo).load(path, device="cpu")
+        return policy_class(algo).load(resolve(path), device="cpu")
     except Exception as err:  # torch/SB3 raise many types for foreign or corrupt files
         raise ConfigError(f"{path}: not a {algo} policy ({type(err).__name__}: {err})") from None
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import gymnasium as gym
 import numpy as np
 
+from vbes.behaviors.policies import GoalFeatures, algo_class
 from vbes.config import ConfigError, require, to_dict
 from vbes.files import atomic_write_bytes
 
@@ -60,7 +62,16 @@ class PushTrainConfig:
     n_sampled_goal: int = 4
     learning_starts: int = 2_000
     demonstrations: int = 0
-    """Episodes of the engineered pusher added to the replay buffer before learning."""
+    """Successful episodes of the engineered pushers (per episode, the first of the
+    ``push-scripted`` library that succeeds) put in the replay buffer before learning."""
+    bc_alpha: float = 2.5
+    """Weight of the RL term against the Q-filtered behavior-cloning term on the
+    demonstrations (ddpg/td3 only; 0: no BC term)."""
+    q_filter: bool = True
+    """Clone a demonstrated action only where the critic rates it above the policy's own."""
+    features: Literal["goal", "flat"] = "goal"
+    """goal: table-centred, scaled inputs plus goal-relative vectors (:class:`GoalFeatures`);
+    flat: SB3's plain concatenation."""
     warm_start: str | None = None
     """Checkpoint (``.zip``) whose weights initialise the policy (a specialist from the generalist)."""
     torch_threads: int = 1
@@ -75,6 +86,18 @@ class PushTrainConfig:
         require(self.n_envs >= 1, "train.n_envs", ">= 1", self.n_envs)
         require(self.gradient_steps >= 1, "train.gradient_steps", ">= 1", self.gradient_steps)
         require(all(p in ("upright", "side") for p in self.poses), "train.poses", "upright or side", self.poses)
+        require(self.bc_alpha >= 0, "train.bc_alpha", ">= 0", self.bc_alpha)
+        require(
+            not (self.uses_bc and self.algo in ("sac", "tqc")),
+            "train.bc_alpha",
+            "0 with sac/tqc (the BC term is implemented for ddpg/td3)",
+            self.bc_alpha,
+        )
+        require(self.features in ("goal", "flat"), "train.features", "goal or flat", self.features)
+
+    @property
+    def uses_bc(self) -> bool:
+        return self.bc_alpha > 0 and self.demonstrations > 0
 
 
 class ConfigurationSampler(gym.Wrapper):
@@ -99,18 +122,21 @@ class ConfigurationSampler(gym.Wrapper):
         return self.env.reset(seed=seed, options=opts)
 
 
+def in_subset(config: PushTrainConfig, category: str, pose: str) -> bool:
+    """Whether a configuration of ``category`` in ``pose`` belongs to a run's subset."""
+    return (
+        (not config.categories or category in config.categories)
+        and (not config.poses or pose in config.poses)
+        and (not config.groups or f"{category}/{pose}" in config.groups)
+    )
+
+
 def subset_configurations(config: PushTrainConfig) -> tuple[Any, list[Any]]:
     from vbes.objects.catalogue import build_catalogue, catalogue_config
     from vbes.sim.settle import SettleCheck
 
     catalogue = build_catalogue(catalogue_config(config.catalogue), validator=SettleCheck())
-    confs = [
-        c
-        for c in catalogue.configurations["train"]
-        if (not config.categories or catalogue.category_of[c.object] in config.categories)
-        and (not config.poses or c.pose in config.poses)
-        and (not config.groups or f"{catalogue.category_of[c.object]}/{c.pose}" in config.groups)
-    ]
+    confs = [c for c in catalogue.configurations["train"] if in_subset(config, catalogue.category_of[c.object], c.pose)]
     if not confs:
         raise ConfigError(
             f"train: no training configurations of {config.catalogue} match categories={list(config.categories)} "
@@ -123,27 +149,6 @@ def _make_env(catalogue: Any, confs: list[Any]):
     from vbes.sim import ENV_IDS
 
     return lambda: ConfigurationSampler(gym.make(ENV_IDS["push"]), catalogue, confs)
-
-
-def _algo_class(name: str):
-    import stable_baselines3 as sb3
-
-    if name == "tqc":
-        from sb3_contrib import TQC
-
-        return TQC
-    return {"ddpg": sb3.DDPG, "td3": sb3.TD3, "sac": sb3.SAC}[name]
-
-
-def policy_class(name: str):
-    """The SB3 policy class an algorithm's ``MultiInputPolicy`` resolves to (for loading)."""
-    if name == "tqc":
-        from sb3_contrib.tqc.policies import MultiInputPolicy
-    elif name == "sac":
-        from stable_baselines3.sac.policies import MultiInputPolicy
-    else:  # ddpg is TD3 without its tricks: same policy class
-        from stable_baselines3.td3.policies import MultiInputPolicy
-    return MultiInputPolicy
 
 
 def check_spaces(model: Any, env: Any, path: str) -> None:
@@ -169,30 +174,67 @@ def evaluate_policy_success(model: Any, catalogue: Any, confs: list[Any], episod
     return wins / max(episodes, 1)
 
 
-def _add_demonstrations(model: Any, env: Any, episodes: int) -> int:
-    """Roll out the engineered pusher in the vector env and store its transitions."""
-    from vbes.behaviors.push import PusherParams, ScriptedPusher
+def collect_demonstrations(catalogue: Any, confs: list[Any], episodes: int, seed: int) -> list[list[dict]]:
+    """``episodes`` successful full-length episodes of the engineered pushers: for each
+    episode seed, the pushers of ``push-scripted`` are tried in turn on the same start and
+    goal, and the first success is kept (an oracle over the pushers)."""
+    from vbes.behaviors.base import build_library
+    from vbes.behaviors.push import scripted_push_library_spec
 
-    raws = [e.unwrapped for e in env.envs]
-    pushers = [ScriptedPusher(f"demo{i}", PusherParams()) for i in range(len(raws))]
-    obs = env.reset()
-    for p, raw in zip(pushers, raws, strict=True):
-        p.reset(raw.abstract_state(), raw.config.control)
-    done_eps, steps = 0, 0
-    while done_eps < episodes:
-        actions = np.stack([p.act(raw.abstract_state()) for p, raw in zip(pushers, raws, strict=True)])
-        new_obs, rewards, dones, infos = env.step(actions)
-        next_obs = {k: v.copy() for k, v in new_obs.items()}
-        for i in np.flatnonzero(dones):  # the vector env already reset these: store the true last obs
-            for k in next_obs:
-                next_obs[k][i] = infos[i]["terminal_observation"][k]
-        model.replay_buffer.add(obs, next_obs, actions, rewards, dones, infos)
-        obs = new_obs
-        steps += len(raws)
-        for i in np.flatnonzero(dones):
-            done_eps += 1
-            pushers[i].reset(raws[i].abstract_state(), raws[i].config.control)
-    return steps
+    pushers = build_library(scripted_push_library_spec())
+    env = _make_env(catalogue, confs)()
+    raw = env.unwrapped
+    kept: list[list[dict]] = []
+    k = 0
+    while len(kept) < episodes:
+        k += 1
+        if k > 20 * episodes:  # a subset the pushers rarely solve: make do with fewer
+            break
+        for pusher in pushers:
+            obs, _ = env.reset(seed=seed + k)
+            pusher.reset(raw.abstract_state(), raw.config.control)
+            steps: list[dict] = []
+            done, info = False, {}
+            while not done:
+                action = pusher.act(raw.abstract_state())
+                next_obs, reward, term, trunc, info = env.step(action)
+                done = term or trunc
+                steps.append(dict(obs=obs, next_obs=next_obs, action=action, reward=reward, term=term, trunc=trunc))
+                obs = next_obs
+            if info.get("is_success") and not steps[-1]["term"]:
+                kept.append(steps)
+                break
+    env.close()
+    return kept
+
+
+def _stack(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {key: np.stack([o[key] for o in items]) for key in items[0]}
+
+
+def _add_demonstrations(model: Any, demos: list[list[dict]], n_envs: int) -> int:
+    """Put demonstration episodes in the HER buffer, ``n_envs`` at a time (one per env slot,
+    all of the same length, as the buffer's episode bookkeeping expects)."""
+    added = 0
+    for first in range(0, len(demos) - n_envs + 1, n_envs):
+        group = demos[first : first + n_envs]
+        for t in range(len(group[0])):
+            steps = [ep[t] for ep in group]
+            model.replay_buffer.add(
+                _stack([s["obs"] for s in steps]),
+                _stack([s["next_obs"] for s in steps]),
+                np.stack([s["action"] for s in steps]),
+                np.array([s["reward"] for s in steps], dtype=np.float32),
+                np.array([s["term"] or s["trunc"] for s in steps]),
+                [{"TimeLimit.truncated": s["trunc"] and not s["term"]} for s in steps],
+            )
+            added += n_envs
+    return added
+
+
+def _demo_arrays(demos: list[list[dict]]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    steps = [s for ep in demos for s in ep]
+    return _stack([s["obs"] for s in steps]), np.stack([s["action"] for s in steps]).astype(np.float32)
 
 
 def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]:
@@ -211,9 +253,14 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
     catalogue, confs = subset_configurations(config)
     env = DummyVecEnv([_make_env(catalogue, confs)] * config.n_envs)
     env.seed(config.seed)
-    algo = _algo_class(config.algo)
+    algo = algo_class(config.algo, bc=config.uses_bc)
     ckpt, buffer = out / "checkpoint.zip", out / "replay_buffer.pkl"
     n_actions = env.action_space.shape[0]
+    policy_kwargs: dict[str, Any] = {"net_arch": list(config.net_arch)}
+    if config.features == "goal":
+        table = env.envs[0].unwrapped.config.scene.table_top_center
+        policy_kwargs["features_extractor_class"] = GoalFeatures
+        policy_kwargs["features_extractor_kwargs"] = {"table_center": tuple(float(x) for x in table)}
     kwargs: dict[str, Any] = dict(
         replay_buffer_class=HerReplayBuffer,
         replay_buffer_kwargs={"n_sampled_goal": config.n_sampled_goal, "goal_selection_strategy": "future"},
@@ -225,7 +272,7 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
         train_freq=1,
         gradient_steps=config.gradient_steps,
         learning_starts=config.learning_starts,
-        policy_kwargs={"net_arch": list(config.net_arch)},
+        policy_kwargs=policy_kwargs,
         tensorboard_log=str(out / "tb"),
         seed=config.seed,
         verbose=0,
@@ -233,11 +280,13 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
     if config.algo in ("ddpg", "td3"):
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), config.action_noise * np.ones(n_actions))
     resumed = ckpt.exists()
+    demo_path = out / "demonstrations.pkl"
     if resumed:
         model = algo.load(ckpt, env=env, tensorboard_log=str(out / "tb"))
         check_spaces(model, env, str(ckpt))
         if buffer.exists():
             model.load_replay_buffer(buffer)
+        demos = pickle.loads(demo_path.read_bytes()) if demo_path.exists() else []
     else:
         model = algo("MultiInputPolicy", env, **kwargs)
         if config.warm_start:
@@ -246,9 +295,14 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
             source = algo.load(config.warm_start, env=env)
             check_spaces(source, env, config.warm_start)
             model.policy.load_state_dict(source.policy.state_dict())
+        demos = []
         if config.demonstrations:
-            demo_steps = _add_demonstrations(model, env, config.demonstrations)
-            print(f"demonstrations: {config.demonstrations} pusher episodes, {demo_steps} transitions")
+            demos = collect_demonstrations(catalogue, confs, config.demonstrations, config.seed * 1_000_003)
+            atomic_write_bytes(demo_path, pickle.dumps(demos))
+            added = _add_demonstrations(model, demos, config.n_envs)
+            print(f"demonstrations: {len(demos)} successful pusher episodes, {added} transitions in the buffer")
+    if config.uses_bc and demos:
+        model.set_demonstrations(*_demo_arrays(demos), alpha=config.bc_alpha, q_filter=config.q_filter)
     curve_path = out / "curve.csv"
     curve = list(csv.DictReader(curve_path.open())) if resumed and curve_path.exists() else []
 

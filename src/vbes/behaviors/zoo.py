@@ -1,0 +1,144 @@
+"""The model zoo: trained push policies shipped with vbes (``src/vbes/zoo/push/<name>/``).
+
+Only runs of vbes's own ``vbes library train-push`` enter it (``vbes library zoo add``), each
+with what reproduces and judges it: ``config.json`` (the run's full training config, seed
+included), ``curve.csv`` and ``summary.json`` from training, ``card.json`` (the retrain
+command and the success measured on the run's own training configurations, with its
+episode count and 95% interval) and ``policy.zip``. ``vbes library zoo retrain NAME``
+trains the same config from scratch. Library specs refer to zoo policies as
+``zoo:push/<name>/policy.zip``, so they work wherever vbes is installed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+from vbes.config import ConfigError, from_dict, read_json, to_dict
+from vbes.evaluation.stats import Rate
+from vbes.files import atomic_write_bytes
+
+SHIPPED = Path(__file__).resolve().parents[1] / "zoo"
+
+
+def zoo_dir() -> Path:
+    """The zoo folder: ``$VBES_ZOO_DIR`` if set (tests, private zoos), else the shipped one."""
+    return Path(os.environ.get("VBES_ZOO_DIR") or SHIPPED)
+PREFIX = "zoo:"
+FILES = ("policy.zip", "config.json", "curve.csv", "summary.json")
+
+
+def resolve(path: str) -> Path:
+    """A checkpoint path, with ``zoo:`` meaning the shipped zoo folder."""
+    return zoo_dir() / path[len(PREFIX) :] if path.startswith(PREFIX) else Path(path)
+
+
+def entries(task: str = "push") -> dict[str, dict[str, Any]]:
+    """name -> card of every zoo entry of ``task``."""
+    root = zoo_dir() / task
+    if not root.is_dir():
+        return {}
+    return {d.name: read_json(d / "card.json") for d in sorted(root.iterdir()) if (d / "card.json").is_file()}
+
+
+def measure_success(run_dir: Path, seeds: int, workers: int = 2) -> tuple[Rate, dict[str, Any]]:
+    """Success of a run's policy on its own training configurations x ``seeds``."""
+    from vbes.behaviors.base import BehaviorSpec, LibrarySpec
+    from vbes.behaviors.evaluate import evaluate_library
+    from vbes.behaviors.push_training import PushTrainConfig
+
+    config = from_dict(PushTrainConfig, read_json(run_dir / "config.json"), str(run_dir / "config.json"))
+    spec = LibrarySpec(
+        "zoo-check",
+        "push",
+        [BehaviorSpec(config.name, "sb3-policy", {"checkpoint": str(run_dir / "policy.zip"), "algo": config.algo})],
+    )
+    result = evaluate_library(spec, config.catalogue, "train", seeds=seeds, workers=workers, subset=config)
+    wins = sum(r[config.name] for r in result.rows)
+    return Rate(int(wins), len(result.rows)), to_dict(config)
+
+
+def add(run_dir: Path, name: str | None = None, seeds: int = 3, workers: int = 2, task: str = "push") -> Path:
+    """Copy a finished training run into the zoo with its card; returns the entry folder."""
+    run_dir = Path(run_dir)
+    missing = [f for f in FILES if not (run_dir / f).is_file()]
+    if missing:
+        raise ConfigError(f"{run_dir}: not a finished vbes train-push run (missing {', '.join(missing)})")
+    rate, config = measure_success(run_dir, seeds, workers)
+    name = name or config["name"]
+    dest = zoo_dir() / task / name
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in FILES:
+        shutil.copy2(run_dir / f, tmp / f)
+    card = {
+        "name": name,
+        "algo": config["algo"],
+        "seed": config["seed"],
+        "catalogue": config["catalogue"],
+        "subset": {k: config[k] for k in ("categories", "poses", "groups")},
+        "steps": read_json(run_dir / "summary.json").get("steps"),
+        "success_on_training_configurations": {**rate.as_dict(), "seeds": seeds},
+        "command": retrain_command(name, task),
+        "vbes_commit": _commit(),
+    }
+    atomic_write_bytes(tmp / "card.json", json.dumps(card, indent=1).encode())
+    if dest.exists():
+        shutil.rmtree(dest)
+    tmp.replace(dest)
+    return dest
+
+
+def retrain_command(name: str, task: str = "push") -> str:
+    return f"vbes library zoo retrain {name} --out runs/zoo-retrain"
+
+
+def retrain(name: str, out: str, task: str = "push") -> dict[str, Any]:
+    """Train a zoo entry's config from scratch into ``out`` (its warm start, if any, must exist)."""
+    from vbes.behaviors.push_training import PushTrainConfig, train_push
+
+    folder = zoo_dir() / task / name
+    if not (folder / "config.json").is_file():
+        known = ", ".join(entries(task)) or "none"
+        raise ConfigError(f"zoo: no entry {name!r} (known: {known})")
+    data = read_json(folder / "config.json")
+    data["out"] = out
+    if data.get("warm_start"):  # specialists start from the generalist retrained beside them
+        data["warm_start"] = str(Path(out) / "generalist" / "checkpoint.zip")
+    config = from_dict(PushTrainConfig, data, str(folder / "config.json"))
+    if (Path(out) / config.name / "checkpoint.zip").exists():
+        raise ConfigError(f"{out}/{config.name}: a run is already there (retrain starts from scratch)")
+    return train_push(config)
+
+
+def _commit() -> str | None:
+    try:
+        res = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=SHIPPED.parent)
+    except OSError:
+        return None
+    return res.stdout.strip() or None
+
+
+def push_library_spec() -> Any:
+    """The shipped push library: every zoo push policy, then the engineered pushers."""
+    from vbes.behaviors.base import BehaviorSpec, LibrarySpec
+    from vbes.behaviors.push import scripted_push_library_spec
+
+    cards = entries("push")
+    if not cards:
+        raise ConfigError(f"library push-zoo: the model zoo has no push policies ({zoo_dir() / 'push'} is empty)")
+    learned = [
+        BehaviorSpec(name, "sb3-policy", {"checkpoint": f"{PREFIX}push/{name}/policy.zip", "algo": card["algo"]})
+        for name, card in cards.items()
+    ]
+    return LibrarySpec(
+        name="push-zoo",
+        task="push",
+        behaviors=learned + scripted_push_library_spec().behaviors,
+        description="the model zoo's push policies (generalist + specialists) and the engineered pushers",
+    )
