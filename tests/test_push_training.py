@@ -21,6 +21,7 @@ TINY = {
     "buffer_size": 5_000,
     "net_arch": (32, 32),
     "learning_starts": 110,
+    "demonstrations": 2,
 }
 
 
@@ -33,7 +34,6 @@ def tiny_run(tmp_path_factory):
         catalogue="push-tiny",
         categories=("can", "bowl"),
         total_steps=400,
-        demonstrations=2,
         checkpoint_every=200,
         eval_every=200,
         eval_episodes=2,

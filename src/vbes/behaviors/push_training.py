@@ -61,7 +61,7 @@ class PushTrainConfig:
     action_noise: float = 0.2
     n_sampled_goal: int = 4
     learning_starts: int = 2_000
-    demonstrations: int = 0
+    demonstrations: int = 300
     """Successful episodes of the engineered pushers (per episode, the first of the
     ``push-scripted`` library that succeeds) put in the replay buffer before learning."""
     bc_alpha: float = 2.5

@@ -1,6 +1,7 @@
 """``vbes bench push-training``: env and gradient steps per second of the push-policy recipe
-against the single-env, one-gradient-step-per-env-step DDPG+HER setting (the ~50 env steps/s
-reference of SPEC 6), both measured in this process on the same catalogue."""
+(4 envs, 2 gradient steps per vector step, goal features, Q-filtered BC term) against plain
+single-env, one-gradient-step-per-env-step DDPG+HER (the ~50 env steps/s reference of SPEC 6),
+both measured in this process on the same catalogue."""
 
 from __future__ import annotations
 
@@ -18,8 +19,9 @@ def bench_push_training(steps: int = 3000, catalogue: str = "push-small") -> lis
         eval_every=10**9,
         checkpoint_every=10**9,
         eval_episodes=1,
+        demonstrations=20,  # the BC term's cost is in every gradient step; collecting them is not timed
     )
-    baseline = replace(ours, n_envs=1, gradient_steps=1)
+    baseline = replace(ours, n_envs=1, gradient_steps=1, demonstrations=0, features="flat")
     results = []
     with tempfile.TemporaryDirectory(prefix="vbes-bench-push-") as tmp:
         for label, config in (("baseline: 1 env, 1 grad step / env step", baseline), ("vbes default", ours)):
