@@ -208,3 +208,30 @@ def test_zoo_add_records_success_and_retrain_refuses_unknown_or_existing(tiny_ru
         zoo.retrain("nope", str(tmp_path / "retrain"))
     with pytest.raises(ConfigError, match="already there"):
         zoo.retrain("tiny", config.out)
+
+
+def test_library_evaluation_compares_each_specialist_with_the_generalist_on_its_subset(tmp_path):
+    from vbes.behaviors import BehaviorSpec, LibrarySpec
+    from vbes.behaviors.evaluate import evaluate_library
+
+    runs = {}
+    for name, cats in (("gen", ()), ("spec-can", ("can",))):
+        config = PushTrainConfig(
+            **TINY,
+            name=name,
+            catalogue="push-tiny",
+            categories=cats,
+            total_steps=120,
+            eval_episodes=1,
+            out=str(tmp_path),
+        )
+        train_push(config, progress=False)
+        runs[name] = BehaviorSpec(name, "sb3-policy", {"checkpoint": str(tmp_path / name / "policy.zip")})
+    spec = LibrarySpec("two", "push", list(runs.values()))
+    result = evaluate_library(spec, "push-tiny", seeds=1, workers=1, progress=False)
+    assert set(result.subsets) == {"gen", "spec-can"}
+    comparison = result.summary()["specialists"]
+    cans = [r for r in result.rows if r["category"] == "can"]
+    assert list(comparison) == ["spec-can"] and comparison["spec-can"]["episodes"] == len(cans) > 0
+    assert comparison["spec-can"]["gen"]["successes"] == sum(r["gen"] for r in cans)
+    assert comparison["spec-can"]["oracle"]["successes"] == sum(max(r["gen"], r["spec-can"]) for r in cans)

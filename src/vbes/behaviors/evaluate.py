@@ -56,6 +56,8 @@ class EvalResult:
     rows: list[dict[str, Any]]
     """One per configuration x seed: configuration fields, seed, and behavior -> 0/1."""
     seconds: float
+    subsets: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Learned members -> their training config (its categories/poses/groups say the subset)."""
 
     def matrix(self) -> np.ndarray:
         return np.array([[r[b] for b in self.behaviors] for r in self.rows], dtype=np.int64)
@@ -85,8 +87,48 @@ class EvalResult:
             "distinct_best_per_category": len({v["best"] for v in by_cat.values()}),
             "per_category": by_cat,
             "per_behavior": {b: r.as_dict() for b, r in per.items()},
+            "specialists": self.specialist_comparison(),
             "seconds": round(self.seconds, 1),
         }
+
+    def specialist_comparison(self) -> dict[str, Any]:
+        """Each learned specialist against the generalist(s) on the specialist's own subset
+        (the same episodes), and the library's oracle there."""
+        from vbes.behaviors.push_training import in_subset
+
+        def whole(c: Any) -> bool:
+            return not (c.categories or c.poses or c.groups)
+
+        generalists = [b for b, c in self.subsets.items() if whole(c)]
+        out = {}
+        for name, config in self.subsets.items():
+            if whole(config):
+                continue
+            sel = [r for r in self.rows if in_subset(config, r["category"], r["pose"])]
+            if not sel:
+                continue
+            entry = {"episodes": len(sel), "specialist": Rate(sum(r[name] for r in sel), len(sel)).as_dict()}
+            for g in generalists:
+                entry[g] = Rate(sum(r[g] for r in sel), len(sel)).as_dict()
+            entry["oracle"] = Rate(sum(max(r[b] for b in self.behaviors) for r in sel), len(sel)).as_dict()
+            out[name] = entry
+        return out
+
+
+def policy_configs(spec: LibrarySpec) -> dict[str, Any]:
+    """Learned members whose training config sits beside their policy (runs and zoo entries)."""
+    from vbes.behaviors.push_training import PushTrainConfig
+    from vbes.behaviors.zoo import resolve
+    from vbes.config import from_dict, read_json
+
+    out = {}
+    for b in spec.behaviors:
+        if b.kind != "sb3-policy":
+            continue
+        path = resolve(str(b.params.get("checkpoint", ""))).parent / "config.json"
+        if path.is_file():
+            out[b.name] = from_dict(PushTrainConfig, read_json(path), str(path))
+    return out
 
 
 def _task_env(task: str):
@@ -181,7 +223,7 @@ def evaluate_library(
                 bar.update(len(chunk))
     bar.close()
     rows.sort(key=lambda r: (r["seed"] // 100_000, r["configuration"]))
-    return EvalResult(names, rows, time.perf_counter() - start)
+    return EvalResult(names, rows, time.perf_counter() - start, policy_configs(spec))
 
 
 def write_results(result: EvalResult, out: Path, title: str) -> dict[str, Path]:
@@ -242,4 +284,7 @@ def format_summary(summary: dict[str, Any]) -> str:
             f"  {cat:<10} n={v['episodes']:<4} oracle {v['oracle']['rate']:.2f}  "
             f"best {v['best']} ({v['best_rate']:.2f})"
         )
+    for name, v in summary.get("specialists", {}).items():
+        others = "  ".join(f"{k} {r['rate']:.2f}" for k, r in v.items() if k not in ("episodes", "specialist"))
+        lines.append(f"  {name} on its subset (n={v['episodes']}): {v['specialist']['rate']:.2f}  vs  {others}")
     return "\n".join(lines)
