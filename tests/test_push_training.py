@@ -73,7 +73,7 @@ def test_bad_checkpoints_and_subsets_fail_with_one_line(tmp_path):
     bad = tmp_path / "bad.zip"
     bad.write_bytes(b"not a zip")
     env = gym.make(ENV_IDS["push"])
-    for path, message in ((bad, "not a ddpg policy"), (tmp_path / "none.zip", "no such policy checkpoint")):
+    for path, message in ((bad, "not a td3 policy"), (tmp_path / "none.zip", "no such policy checkpoint")):
         policy = make_behavior(BehaviorSpec("p", "sb3-policy", {"checkpoint": str(path)}))
         with pytest.raises(ConfigError, match=message):
             run_episode(env, policy, seed=0)

@@ -213,6 +213,7 @@ def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
         specialists=args.specialists,
         generalist_steps=args.generalist_steps,
         specialist_steps=args.specialist_steps,
+        specialist_demonstrations=args.specialist_demonstrations,
         warm_start=not args.no_warm_start,
         base=base,
     )
@@ -414,7 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--catalogue", default=None, help="object catalogue (default: push-small)")
     tp.add_argument("--categories", nargs="+", default=None, help="train only on these categories")
     tp.add_argument("--poses", nargs="+", default=None, choices=["upright", "side"], help="initial poses")
-    tp.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default=None, help="algorithm (default: ddpg)")
+    tp.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default=None, help="algorithm (default: td3)")
     tp.add_argument("--total-steps", dest="total_steps", type=int, default=None, help="env steps in all")
     tp.add_argument("--n-envs", dest="n_envs", type=int, default=None, help="envs stepped together (default: 4)")
     tp.add_argument("--gradient-steps", dest="gradient_steps", type=int, default=None, help="per vector step")
@@ -448,13 +449,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tl.add_argument("--catalogue", default="push-small", help="object catalogue (default: push-small)")
     tl.add_argument("--specialists", type=int, default=8, help="number of specialists (paper: 24; default 8)")
-    tl.add_argument("--generalist-steps", type=int, default=1_000_000, help="env steps of the generalist")
-    tl.add_argument("--specialist-steps", type=int, default=200_000, help="env steps of each specialist")
+    tl.add_argument("--generalist-steps", type=int, default=100_000, help="env steps of the generalist (default 100k)")
+    tl.add_argument("--specialist-steps", type=int, default=30_000, help="env steps of each specialist (default 30k)")
+    tl.add_argument(
+        "--specialist-demonstrations", type=int, default=100, help="successful pusher episodes per specialist"
+    )
     tl.add_argument(
         "--demonstrations", type=int, default=300, help="successful engineered-pusher episodes per run (default 300)"
     )
     tl.add_argument("--bc-alpha", type=float, default=2.5, help="RL-term weight against the BC term (0: no BC)")
-    tl.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default="ddpg", help="algorithm")
+    tl.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default="td3", help="algorithm (default td3)")
     tl.add_argument("--no-warm-start", action="store_true", help="train specialists from scratch")
     tl.add_argument("--out", default="runs/push", help="runs folder (default: runs/push)")
     tl.set_defaults(func=_cmd_library_train_push_library)

@@ -77,7 +77,7 @@ class PolicyParams:
     checkpoint: str = ""
     """The ``policy.zip`` of a ``vbes library train-push`` run (``zoo:push/<name>/policy.zip``
     for one shipped in the model zoo)."""
-    algo: Literal["ddpg", "td3", "sac", "tqc"] = "ddpg"
+    algo: Literal["ddpg", "td3", "sac", "tqc"] = "td3"
     """Its algorithm."""
 
     def validate(self, field: str = "params") -> None:

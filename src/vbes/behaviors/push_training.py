@@ -47,7 +47,9 @@ class PushTrainConfig:
     """Only these initial poses (``upright``, ``side``; empty: all)."""
     groups: tuple[str, ...] = ()
     """Only these ``category/pose`` groups, e.g. ``bottle/side`` (empty: no such filter)."""
-    algo: Literal["ddpg", "td3", "sac", "tqc"] = "ddpg"
+    algo: Literal["ddpg", "td3", "sac", "tqc"] = "td3"
+    """td3 by default: with the same recipe DDPG (the paper's) reached 0.70 then fell to 0.50 at
+    20k / 40k steps where TD3 reached 0.75 / 0.85 (push-small, BENCHMARKS.md)."""
     total_steps: int = 300_000
     n_envs: int = 4
     gradient_steps: int = 2
@@ -188,7 +190,7 @@ def collect_demonstrations(catalogue: Any, confs: list[Any], episodes: int, seed
     k = 0
     while len(kept) < episodes:
         k += 1
-        if k > 20 * episodes:  # a subset the pushers rarely solve: make do with fewer
+        if k > 4 * episodes:  # a subset the pushers rarely solve: make do with fewer
             break
         for pusher in pushers:
             obs, _ = env.reset(seed=seed + k)
@@ -376,8 +378,11 @@ class PushLibraryPlan:
     specialists: int = 8
     """How many specialists (paper: 24). Subsets are (category, pose) groups of the training
     configurations, the smallest merged until this many remain."""
-    generalist_steps: int = 1_000_000
-    specialist_steps: int = 200_000
+    generalist_steps: int = 100_000
+    specialist_steps: int = 30_000
+    specialist_demonstrations: int = 100
+    """Fewer than the generalist's: a subset has fewer configurations, and the pushers solve
+    some subsets rarely (collection gives up after 4 tries per wanted episode)."""
     warm_start: bool = True
     """Specialists start from the generalist's weights (as the issue allows; it is recorded)."""
     base: PushTrainConfig = field(default_factory=PushTrainConfig)
@@ -419,6 +424,7 @@ def plan_runs(plan: PushLibraryPlan) -> list[PushTrainConfig]:
                     "name": f"specialist-{i:02d}-{label}",
                     "groups": tuple(f"{c}/{p}" for c, p in group),
                     "total_steps": plan.specialist_steps,
+                    "demonstrations": plan.specialist_demonstrations,
                     "warm_start": generalist_policy if plan.warm_start else None,
                 }
             )

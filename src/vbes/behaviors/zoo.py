@@ -28,6 +28,8 @@ SHIPPED = Path(__file__).resolve().parents[1] / "zoo"
 def zoo_dir() -> Path:
     """The zoo folder: ``$VBES_ZOO_DIR`` if set (tests, private zoos), else the shipped one."""
     return Path(os.environ.get("VBES_ZOO_DIR") or SHIPPED)
+
+
 PREFIX = "zoo:"
 FILES = ("policy.zip", "config.json", "curve.csv", "summary.json")
 
