@@ -89,7 +89,15 @@ def test_push_library_plan_trains_generalist_and_disjoint_specialists(tmp_path):
     from vbes.behaviors.push_training import PushLibraryPlan, plan_runs, train_push_library
 
     base = PushTrainConfig(**TINY, checkpoint_every=10**9, eval_every=10**9, eval_episodes=1, out=str(tmp_path))
-    plan = PushLibraryPlan(catalogue="push-tiny", specialists=2, generalist_steps=160, specialist_steps=130, base=base)
+    plan = PushLibraryPlan(
+        catalogue="push-tiny",
+        specialists=2,
+        generalist_steps=160,
+        specialist_steps=130,
+        specialist_demonstrations=2,
+        base=base,
+        workers=2,
+    )
     runs = plan_runs(plan)
     assert runs[0].name == "generalist" and len(runs) == 3
     covered = [set(subset_configurations(r)[1]) for r in runs[1:]]

@@ -214,6 +214,7 @@ def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
         generalist_steps=args.generalist_steps,
         specialist_steps=args.specialist_steps,
         specialist_demonstrations=args.specialist_demonstrations,
+        workers=args.workers,
         warm_start=not args.no_warm_start,
         base=base,
     )
@@ -460,6 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
     tl.add_argument("--bc-alpha", type=float, default=2.5, help="RL-term weight against the BC term (0: no BC)")
     tl.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default="td3", help="algorithm (default td3)")
     tl.add_argument("--no-warm-start", action="store_true", help="train specialists from scratch")
+    tl.add_argument("--workers", type=int, default=1, help="specialists trained at once, one process each")
     tl.add_argument("--out", default="runs/push", help="runs folder (default: runs/push)")
     tl.set_defaults(func=_cmd_library_train_push_library)
 

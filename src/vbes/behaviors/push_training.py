@@ -385,6 +385,8 @@ class PushLibraryPlan:
     some subsets rarely (collection gives up after 4 tries per wanted episode)."""
     warm_start: bool = True
     """Specialists start from the generalist's weights (as the issue allows; it is recorded)."""
+    workers: int = 1
+    """Specialists trained at once, one process each (after the generalist)."""
     base: PushTrainConfig = field(default_factory=PushTrainConfig)
     """Settings shared by every run (name, catalogue, subset and steps are set per run)."""
 
@@ -438,15 +440,23 @@ def train_push_library(plan: PushLibraryPlan, progress: bool = True) -> LibraryS
     from vbes.behaviors.base import BehaviorSpec, LibrarySpec
     from vbes.behaviors.push import scripted_push_library_spec
 
-    members = []
-    for run in plan_runs(plan):
-        summary = train_push(run, progress=progress)
-        print(json.dumps(summary))
-        members.append(
-            BehaviorSpec(
-                run.name, "sb3-policy", {"checkpoint": str(Path(run.out) / run.name / "policy.zip"), "algo": run.algo}
-            )
+    runs = plan_runs(plan)
+    print(json.dumps(train_push(runs[0], progress=progress)))  # the specialists start from it
+    if plan.workers <= 1:
+        for run in runs[1:]:
+            print(json.dumps(train_push(run, progress=progress)))
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(plan.workers) as pool:
+            for summary in pool.map(train_push, runs[1:], [False] * len(runs[1:])):
+                print(json.dumps(summary))
+    members = [
+        BehaviorSpec(
+            run.name, "sb3-policy", {"checkpoint": str(Path(run.out) / run.name / "policy.zip"), "algo": run.algo}
         )
+        for run in runs
+    ]
     spec = LibrarySpec(
         name=f"push-{plan.catalogue}",
         task="push",
