@@ -207,7 +207,14 @@ def _cmd_library_train_push(args: argparse.Namespace) -> int:
 def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
     from vbes.behaviors.push_training import PushLibraryPlan, PushTrainConfig, train_push_library
 
-    base = PushTrainConfig(out=args.out, demonstrations=args.demonstrations, algo=args.algo, bc_alpha=args.bc_alpha)
+    base = PushTrainConfig(
+        out=args.out,
+        demonstrations=args.demonstrations,
+        algo=args.algo,
+        bc_alpha=args.bc_alpha,
+        eval_every=args.eval_every,
+        checkpoint_every=args.eval_every,
+    )
     plan = PushLibraryPlan(
         catalogue=args.catalogue,
         specialists=args.specialists,
@@ -462,6 +469,9 @@ def build_parser() -> argparse.ArgumentParser:
     tl.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default="td3", help="algorithm (default td3)")
     tl.add_argument("--no-warm-start", action="store_true", help="train specialists from scratch")
     tl.add_argument("--workers", type=int, default=1, help="specialists trained at once, one process each")
+    tl.add_argument(
+        "--eval-every", type=int, default=20_000, help="env steps between evaluations and checkpoints (default 20k)"
+    )
     tl.add_argument("--out", default="runs/push", help="runs folder (default: runs/push)")
     tl.set_defaults(func=_cmd_library_train_push_library)
 
