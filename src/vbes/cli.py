@@ -290,6 +290,12 @@ def build_parser() -> argparse.ArgumentParser:
     bpt.add_argument("--catalogue", default="push-small", help="object catalogue (default: push-small)")
     bpt.set_defaults(func=_cmd_bench_push_training)
 
+    from vbes.data.cli import add_bench as add_data_bench
+    from vbes.data.cli import add_commands as add_data_commands
+
+    add_data_bench(bench_sub)
+    add_data_commands(sub)
+
     objects = sub.add_parser("objects", help="object catalogues: list, build, import meshes, gallery")
     obj_sub = objects.add_subparsers(dest="objects", required=True, metavar="ACTION")
     catalogue_help = "catalogue presets (grasp-tiny/small/paper, push-tiny/small/paper) or JSON config files"

@@ -1,0 +1,189 @@
+"""Command-line parts of the data pipeline, for :func:`vbes.cli.build_parser` to mount.
+
+:func:`add_commands` adds ``vbes collect`` and ``vbes data {info,show}``; :func:`add_bench`
+adds ``vbes bench collect``. Handlers return an exit status; bad input raises ConfigError
+(``vbes.cli.main`` prints it on one line and exits 2). ``python -m vbes.data.cli`` runs
+these commands alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from vbes.config import ConfigError, read_json
+
+
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from vbes.data.collect import collect
+    from vbes.data.plan import CollectConfig
+
+    env = read_json(args.env_config) if args.env_config else {}
+    if not isinstance(env, dict):
+        raise ConfigError(f"{args.env_config}: expected a JSON object of EnvConfig fields")
+    config = CollectConfig(
+        catalogue=args.catalogue,
+        library=args.library,
+        task=args.task,
+        split=args.split,
+        behaviors_per_scene=None if args.all_behaviors else args.behaviors_per_scene,
+        scenes_per_configuration=args.scenes_per_configuration,
+        trials_per_behavior=args.trials_per_behavior,
+        max_configurations=args.max_configurations,
+        seed=args.seed,
+        env=env,
+    )
+    try:
+        report = collect(config, args.out, args.workers, args.backend, args.ray_address, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"interrupted: committed scenes are kept in {args.out}; rerun the same command to resume")
+        return 130
+    done = report.committed_before + report.new_scenes
+    if not report.new_scenes:
+        print(f"{args.out}: complete, {done}/{report.scenes} scenes ({report.trials} trials); nothing to do")
+        return 0
+    print(
+        f"{args.out}: {done}/{report.scenes} scenes ({report.trials} trials planned); this run: "
+        f"{report.new_scenes} scenes, {report.new_trials} trials in {report.seconds:.1f} s, "
+        f"{report.trials_per_s:.2f} trials/s "
+        f"({report.backend}, {report.workers} workers, start-up {report.startup_seconds:.1f} s)"
+    )
+    return 0
+
+
+def _cmd_data_info(args: argparse.Namespace) -> int:
+    from vbes.data.inspect import format_info, info
+
+    d = info(args.path)
+    print(json.dumps(d, indent=1) if args.json else format_info(d))
+    return 0
+
+
+def _cmd_data_show(args: argparse.Namespace) -> int:
+    from vbes.data.inspect import show
+
+    out = show(args.path, args.scene, args.out, columns=args.columns, depth=args.depth)
+    print(f"scene {args.scene}: {out}")
+    return 0
+
+
+def _cmd_bench_collect(args: argparse.Namespace) -> int:
+    from vbes.bench.collect import bench_collect, format_results
+
+    results = bench_collect(
+        catalogue=args.catalogue,
+        library=args.library,
+        scenes=args.scenes,
+        behaviors_per_scene=args.behaviors_per_scene,
+        ray=not args.no_ray,
+    )
+    print(format_results(results))
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Add ``collect`` and ``data`` (``info``, ``show``) to the ``vbes`` subcommands."""
+    col = sub.add_parser(
+        "collect",
+        help="collect interaction labels: render scenes once, run behaviors from them (resumable)",
+        description="Render every scene of a catalogue split once from all rig cameras, then run "
+        "behaviors from it (K random ones per scene as in the paper, or all) and store the outcomes "
+        "in a zarr store at --out. The work plan depends only on the arguments, so the store does "
+        "not depend on --workers or --backend; a killed run resumes where it stopped when the same "
+        "command is run again, and a store made with other arguments is refused.",
+    )
+    col.add_argument("--out", required=True, help="store folder (created, or resumed if it holds this collection)")
+    col.add_argument("--catalogue", default="grasp-small", help="catalogue preset or JSON (default: grasp-small)")
+    col.add_argument("--library", default="grasp-30", help="built-in library or saved JSON spec (default: grasp-30)")
+    col.add_argument("--task", choices=["grasp", "push"], default=None, help="task env (default: the library's task)")
+    col.add_argument(
+        "--split", choices=["train", "test", "all"], default="train", help="configurations (default: train)"
+    )
+    k = col.add_mutually_exclusive_group()
+    k.add_argument(
+        "--behaviors-per-scene", type=int, default=5, help="distinct random behaviors run per scene (default: 5)"
+    )
+    k.add_argument("--all-behaviors", action="store_true", help="run every behavior of the library on every scene")
+    col.add_argument(
+        "--scenes-per-configuration", type=int, default=1, help="scenes per configuration, each dropped elsewhere"
+    )
+    col.add_argument(
+        "--trials-per-behavior", type=int, default=1, help="episodes per behavior and scene, other goals (default: 1)"
+    )
+    col.add_argument("--max-configurations", type=int, default=None, help="use only the first N of each split")
+    col.add_argument("--env-config", default=None, help="JSON file of EnvConfig overrides (e.g. another camera rig)")
+    col.add_argument("--seed", type=int, default=0, help="seed of the work plan (default: 0)")
+    col.add_argument("--workers", type=int, default=None, help="worker processes or Ray actors (default: all cores)")
+    col.add_argument("--backend", choices=["local", "ray"], default="local", help="local processes or Ray")
+    col.add_argument(
+        "--ray-address", default=None, help="existing Ray cluster (e.g. auto); default: a local one with --workers CPUs"
+    )
+    col.add_argument("--no-progress", action="store_true", help="no progress bar")
+    col.set_defaults(func=_cmd_collect)
+
+    data = sub.add_parser("data", help="interaction-label stores: info, show")
+    data_sub = data.add_subparsers(dest="data_cmd", required=True, metavar="ACTION")
+    inf = data_sub.add_parser(
+        "info",
+        help="counts per category and behavior, success rates with 95%% intervals, size on disk",
+        description="Summarise a store: what was collected (task, catalogue, library, plan), committed "
+        "scenes and trials, success rates with 95%% Wilson intervals overall, per category (with the "
+        "oracle: any behavior succeeded) and per behavior, bytes on disk and per scene.",
+    )
+    inf.add_argument("path", help="store folder")
+    inf.add_argument("--json", action="store_true", help="print the numbers as JSON")
+    inf.set_defaults(func=_cmd_data_info)
+    sh = data_sub.add_parser(
+        "show",
+        help="a PNG of one scene's views with the ground-truth box drawn in each",
+        description="Draw every camera view of a committed scene with the object's 3D box projected "
+        "into it (image rectangle and corners), titled with the scene's trial outcomes.",
+    )
+    sh.add_argument("path", help="store folder")
+    sh.add_argument("--scene", type=int, required=True, help="store scene index (see vbes data info)")
+    sh.add_argument("--out", default="scene.png", help="PNG to write (default: scene.png)")
+    sh.add_argument("--columns", type=int, default=10, help="views per row (default: 10)")
+    sh.add_argument("--depth", action="store_true", help="also show each view's depth image")
+    sh.set_defaults(func=_cmd_data_show)
+
+
+def add_bench(bench_sub: argparse._SubParsersAction) -> None:
+    """Add ``collect`` to the ``vbes bench`` subcommands."""
+    b = bench_sub.add_parser(
+        "collect",
+        help="collection trials/s with 1 and 2 local workers and with Ray on 2 CPUs",
+        description="Collect the same small work plan into fresh temporary stores with 1 local worker "
+        "(the baseline), 2 local workers and Ray on a local 2-CPU instance; print trials/s (workers "
+        "already started), ratios to the baseline, start-up times, bytes per scene, and whether the "
+        "stores are identical.",
+    )
+    b.add_argument("--catalogue", default="grasp-tiny", help="object catalogue (default: grasp-tiny)")
+    b.add_argument("--library", default="grasp-30", help="behavior library (default: grasp-30)")
+    b.add_argument("--scenes", type=int, default=8, help="scenes in the work plan (default: 8)")
+    b.add_argument("--behaviors-per-scene", type=int, default=3, help="behaviors per scene (default: 3)")
+    b.add_argument("--no-ray", action="store_true", help="skip the Ray measurement")
+    b.set_defaults(func=_cmd_bench_collect)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """A parser with only this module's commands (``python -m vbes.data.cli``)."""
+    parser = argparse.ArgumentParser(prog="vbes", description="vbes interaction-label data commands")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_commands(sub)
+    bench = sub.add_parser("bench", help="benchmarks")
+    add_bench(bench.add_subparsers(dest="bench", required=True, metavar="BENCH"))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as err:
+        print(f"vbes: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,368 @@
+"""Opening, creating and committing to an interaction-label store (layout: :mod:`vbes.data.schema`).
+
+One writer at a time holds the store's lock; readers need none and see only committed
+scenes. A store of another schema version, or collected for another library, catalogue, env
+or plan, is refused with one line naming the path and the first field that differs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime
+import fcntl
+import os
+import shutil
+import socket
+import subprocess
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+from zarr.codecs import BloscCodec, BloscShuffle
+
+from vbes.config import ConfigError, read_json, to_dict
+from vbes.data.plan import Resolved, ScenePlan
+from vbes.data.schema import COMMITTED, HEADER_KEY, POSES, SCHEMA_VERSION, SPLITS, ArraySpec, layout
+
+_KEYS = {"name": "default", "separator": "."}
+_IMAGES = BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.shuffle)
+
+
+def git_commit() -> str | None:
+    """The source checkout's commit (``+dirty`` with uncommitted changes), or None."""
+    here = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("+dirty" if status.strip() else "")
+
+
+def make_header(resolved: Resolved) -> dict[str, Any]:
+    """The header a store collected for ``resolved`` carries (see the schema)."""
+    from vbes import __version__
+
+    plan = resolved.plan
+    h, w = resolved.image_size
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "vbes_version": __version__,
+        "git_commit": git_commit(),
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "collect": resolved.config.plan_fields(),
+        "catalogue": to_dict(resolved.catalogue_config),
+        "library": dataclasses.asdict(resolved.library),
+        "env": resolved.env,
+        "plan_digest": resolved.digest(),
+        "behaviors": resolved.behaviors,
+        "objects": sorted({s.object for s in plan}),
+        "categories": sorted({s.category for s in plan}),
+        "poses": list(POSES),
+        "splits": list(SPLITS),
+        "cameras": resolved.cameras,
+        "scenes": len(plan),
+        "trials_per_scene": resolved.trials_per_scene,
+        "views": len(resolved.cameras),
+        "height": h,
+        "width": w,
+    }
+
+
+#: Header entries a resumed collection must match, with what they are called in messages.
+_MUST_MATCH = (
+    ("library", "library spec"),
+    ("catalogue", "catalogue"),
+    ("env", "env config"),
+    ("collect", "collection config"),
+    ("plan_digest", "work plan (the catalogue's configurations changed?)"),
+)
+
+
+def _first_difference(a: Any, b: Any, where: str) -> str | None:
+    """Dotted path and both values of the first place where ``a`` and ``b`` differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b), key=str):
+            if k not in a or k not in b:
+                return f"{where}.{k}: {a.get(k, 'nothing')!r} in the store, asked {b.get(k, 'nothing')!r}"
+            diff = _first_difference(a[k], b[k], f"{where}.{k}")
+            if diff:
+                return diff
+        return None
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return f"{where}: {len(a)} entries in the store, asked {len(b)}"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            diff = _first_difference(x, y, f"{where}[{i}]")
+            if diff:
+                return diff
+        return None
+    if a != b:
+        return f"{where}: {a!r} in the store, asked {b!r}"
+    return None
+
+
+def _summary(section: Any) -> Any:
+    """The name of a config section, compared first so that messages say the obvious."""
+    return {"name": section.get("name")} if isinstance(section, dict) and "name" in section else None
+
+
+def _shorten(text: str, limit: int = 200) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _read_header(path: Path) -> dict[str, Any]:
+    meta = read_json(path / "zarr.json", missing="not a vbes data store (no zarr.json)")
+    header = meta.get("attributes", {}).get(HEADER_KEY) if isinstance(meta, dict) else None
+    if not isinstance(header, dict):
+        raise ConfigError(f"{path}: not a vbes data store (zarr.json has no {HEADER_KEY!r} attributes)")
+    version = header.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise ConfigError(
+            f"{path}: store schema version {version!r}, this vbes reads version {SCHEMA_VERSION} only; "
+            "collect into another folder"
+        )
+    return header
+
+
+class SceneStore:
+    """A store opened for reading (:meth:`open`) or by the one writer (:meth:`open_for_writing`)."""
+
+    def __init__(self, path: Path, header: dict[str, Any], writable: bool = False):
+        self.path = Path(path)
+        self.header = header
+        self.specs = {s.name: s for s in self.layout()}
+        self._writable = writable
+        self._lock: int | None = None
+        self._arrays: dict[str, zarr.Array] = {}
+        self._committed = np.asarray(self.array(COMMITTED)[:], dtype=bool)
+
+    # ------------------------------------------------------------------ opening
+    @classmethod
+    def open(cls, path: Path | str) -> SceneStore:
+        """Open for reading: the header is checked, the committed scenes are read once."""
+        path = Path(path)
+        if not path.is_dir():
+            raise ConfigError(f"{path}: no such data store")
+        return cls(path, _read_header(path))
+
+    @classmethod
+    def open_for_writing(
+        cls, path: Path | str, header: dict[str, Any], plan: list[ScenePlan], session: dict[str, Any]
+    ) -> SceneStore:
+        """Create the store for ``header`` and ``plan`` or reopen it (it must match), take
+        its lock, drop leftovers of a killed writer and log ``session`` in the header."""
+        path = Path(path)
+        if not (path / "zarr.json").exists():
+            if path.exists() and (not path.is_dir() or any(path.iterdir())):
+                raise ConfigError(f"{path}: exists and is not a vbes data store; collect into another folder")
+            _create(path, header, plan)
+        stored = _read_header(path)
+        for key, what in _MUST_MATCH:
+            diff = _first_difference(_summary(stored.get(key)), _summary(header[key]), key)
+            diff = diff or _first_difference(stored.get(key), header[key], key)
+            if diff:
+                raise ConfigError(
+                    f"{path}: collected with another {what} ({_shorten(diff)}); "
+                    "rerun with the same arguments or collect into another folder"
+                )
+        store = cls(path, stored, writable=True)
+        store._take_lock()
+        store._recover()
+        store.header.setdefault("sessions", []).append(session)
+        store._write_header()
+        return store
+
+    def _take_lock(self) -> None:
+        """flock on the store folder itself (released by the kernel if the writer dies)."""
+        fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise ConfigError(f"{self.path}: another vbes collect is writing this store (its lock is held)") from None
+        self._lock = fd
+
+    def _recover(self) -> None:
+        """Remove half-written chunk files and un-commit scenes whose chunks are missing."""
+        for tmp in self.path.rglob("*.partial"):
+            tmp.unlink(missing_ok=True)
+        self._committed = np.asarray(self.array(COMMITTED)[:], dtype=bool)
+        lost = [i for i in self.committed if not all(p.exists() for p in self.chunk_files(i))]
+        if lost:
+            self._committed[lost] = False
+            self._write_committed()
+
+    def close(self) -> None:
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
+
+    def __enter__(self) -> SceneStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ layout
+    def layout(self) -> list[ArraySpec]:
+        h = self.header
+        return layout(h["views"], h["height"], h["width"], h["trials_per_scene"])
+
+    @property
+    def committed(self) -> list[int]:
+        """Committed scene indices, ascending (as read when opened, or as written since)."""
+        return [int(i) for i in np.flatnonzero(self._committed)]
+
+    def array(self, name: str) -> zarr.Array:
+        """One array of the layout (opened once; writers may write empty chunks)."""
+        if name not in self._arrays:
+            with zarr.config.set({"array.write_empty_chunks": True}):
+                group = zarr.open_group(str(self.path), mode="r+" if self._writable else "r")
+                self._arrays[name] = group[name]  # type: ignore[assignment]
+        return self._arrays[name]
+
+    def chunk_files(self, scene: int) -> list[Path]:
+        """The files holding one scene's results."""
+        out = []
+        for spec in self.specs.values():
+            if not spec.plan:
+                key = self.array(spec.name).metadata.encode_chunk_key((scene,) + (0,) * len(spec.shape))
+                out.append(self.path / spec.name / key)
+        return out
+
+    # ------------------------------------------------------------------ writing
+    def write_scene(self, scene: int, result: dict[str, np.ndarray]) -> None:
+        """Write one scene's result arrays, flush them to disk, then commit the scene."""
+        assert self._writable, "store opened read-only"
+        if self._committed[scene]:
+            raise RuntimeError(f"{self.path}: scene {scene} is already committed")
+        for spec in self.specs.values():
+            if spec.plan:
+                continue
+            value = np.asarray(result[spec.name])
+            if value.shape != spec.shape:
+                raise RuntimeError(f"{spec.name}: worker returned shape {value.shape}, the store has {spec.shape}")
+            self.array(spec.name)[scene] = value.astype(spec.dtype, copy=False)
+        for f in self.chunk_files(scene):
+            _fsync(f)
+        self._committed[scene] = True
+        self._write_committed()
+
+    def update_session(self, **fields: Any) -> None:
+        """Add ``fields`` to this writer's session entry in the header."""
+        self.header["sessions"][-1].update(fields)
+        self._write_header()
+
+    def _write_committed(self) -> None:
+        """Rewrite the one chunk of the commit mask (zarr replaces it atomically), flushed."""
+        arr = self.array(COMMITTED)
+        arr[:] = self._committed.astype(np.uint8)
+        _fsync(self.path / COMMITTED / arr.metadata.encode_chunk_key((0,)))
+        _fsync(self.path / COMMITTED)
+
+    def _write_header(self) -> None:
+        zarr.open_group(str(self.path), mode="r+").attrs.update({HEADER_KEY: self.header})
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _create(path: Path, header: dict[str, Any], plan: list[ScenePlan]) -> None:
+    """Build a new store (header, every array, the plan arrays, an empty commit mask) in a
+    temporary folder and rename it into place, so a store is never seen half-created."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for stale in path.parent.glob(f".{path.name}.creating-*"):
+        pid = stale.name.rsplit("-", 2)[-2]
+        if not (pid.isdigit() and _alive(int(pid))):
+            shutil.rmtree(stale, ignore_errors=True)
+    tmp = path.parent / f".{path.name}.creating-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    try:
+        group = zarr.create_group(store=str(tmp), attributes={HEADER_KEY: header})
+        s = header["scenes"]
+        arrays = _plan_arrays(header, plan)
+        for spec in layout(header["views"], header["height"], header["width"], header["trials_per_scene"]):
+            shape = (s, *spec.shape)
+            kwargs: dict[str, Any] = {"chunk_key_encoding": _KEYS}
+            if spec.plan:
+                group.create_array(spec.name, data=arrays[spec.name].astype(spec.dtype), **kwargs)
+                continue
+            if spec.per_view:
+                kwargs.update(chunks=(1, 1, *spec.shape[1:]), shards=(1, *spec.shape), compressors=_IMAGES)
+            else:
+                kwargs.update(chunks=(1, *spec.shape))
+            group.create_array(spec.name, shape=shape, dtype=spec.dtype, fill_value=0, **kwargs)
+        with contextlib.suppress(FileNotFoundError):
+            path.rmdir()  # an empty folder the user made is replaced
+        os.rename(tmp, path)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if not (path / "zarr.json").exists():
+            raise
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _plan_arrays(header: dict[str, Any], plan: list[ScenePlan]) -> dict[str, np.ndarray]:
+    """The plan arrays of a new store."""
+    objects, categories = header["objects"], header["categories"]
+    return {
+        "scenes/split": np.array([SPLITS.index(s.split) for s in plan]),
+        "scenes/configuration": np.array([s.configuration for s in plan]),
+        "scenes/object": np.array([objects.index(s.object) for s in plan]),
+        "scenes/category": np.array([categories.index(s.category) for s in plan]),
+        "scenes/pose": np.array([POSES.index(s.pose) for s in plan]),
+        "scenes/scale": np.array([s.scale for s in plan]),
+        "scenes/yaw": np.array([s.yaw for s in plan]),
+        "scenes/xy": np.array([s.xy for s in plan]),
+        "scenes/seed": np.array([s.seed for s in plan]),
+        "trials/behavior": np.array([s.behaviors for s in plan]),
+        "trials/seed": np.array([s.trial_seeds for s in plan]),
+        COMMITTED: np.zeros(len(plan)),
+    }
+
+
+def host_session(**fields: Any) -> dict[str, Any]:
+    """A session entry of the header: when, where and with which vbes a collection ran."""
+    from vbes import __version__
+
+    now = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    return {"started": now, "host": socket.gethostname(), "pid": os.getpid(), "vbes_version": __version__, **fields}
+
+
+def disk_usage(path: Path) -> tuple[int, int]:
+    """(bytes in files, bytes allocated on disk) under ``path``."""
+    size = alloc = 0
+    for root, _, files in os.walk(path):
+        for name in files:
+            st = os.stat(os.path.join(root, name))
+            size += st.st_size
+            alloc += st.st_blocks * 512
+    return size, alloc
