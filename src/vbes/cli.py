@@ -296,6 +296,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_data_bench(bench_sub)
     add_data_commands(sub)
 
+    from vbes.selector.cli import add_bench as add_selector_bench
+    from vbes.selector.cli import add_commands as add_selector_commands
+
+    add_selector_bench(bench_sub)
+    add_selector_commands(sub)
+
     objects = sub.add_parser("objects", help="object catalogues: list, build, import meshes, gallery")
     obj_sub = objects.add_subparsers(dest="objects", required=True, metavar="ACTION")
     catalogue_help = "catalogue presets (grasp-tiny/small/paper, push-tiny/small/paper) or JSON config files"

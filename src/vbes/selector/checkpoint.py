@@ -1,0 +1,126 @@
+"""Selector checkpoints: one file with the config, the behavior library, weights and (for
+resuming) the optimizer, written atomically; a checkpoint of another library is refused."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from vbes.config import ConfigError, from_dict, to_dict
+from vbes.files import atomic_write_bytes
+from vbes.selector.config import TrainConfig
+from vbes.selector.model import SelectorNet
+
+FORMAT = "vbes-selector"
+VERSION = 1
+
+
+def save_checkpoint(path: Path, config: TrainConfig, net: SelectorNet, library: str, **extra: Any) -> None:
+    """Write config, library (name and behavior names), weights and ``extra`` (step, optimizer...)."""
+    payload = {
+        "format": FORMAT,
+        "version": VERSION,
+        "config": to_dict(config),
+        "library": {"name": library, "behaviors": list(net.behaviors)},
+        "model": net.state_dict(),
+        **extra,
+    }
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read a selector checkpoint; a missing or foreign file is a one-line ConfigError."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such checkpoint")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for a file that is not its own
+        raise ConfigError(f"{path}: not a readable checkpoint ({type(err).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise ConfigError(f"{path}: not a vbes selector checkpoint")
+    if payload.get("version") != VERSION:
+        raise ConfigError(f"{path}: version: expected {VERSION}, got {payload.get('version')!r}")
+    return payload
+
+
+def checkpoint_config(payload: dict[str, Any], path: Path) -> TrainConfig:
+    return from_dict(TrainConfig, payload["config"], f"{path}:config")
+
+
+def check_library(payload: dict[str, Any], behaviors: list[str], library: str, path: Path) -> None:
+    """ConfigError unless the checkpoint's behaviors are exactly ``behaviors`` (in order)."""
+    have = payload["library"]
+    if list(have["behaviors"]) == list(behaviors):
+        return
+    missing = [b for b in behaviors if b not in have["behaviors"]]
+    extra = [b for b in have["behaviors"] if b not in behaviors]
+    if missing or extra:
+        what = f"lacks {missing[:3]}" if missing else f"has no {extra[:3]}"
+        diff = f"the checkpoint {what}" if missing else f"the library {what}"
+    else:
+        diff = "the same behaviors in another order"
+    raise ConfigError(
+        f"{path}: checkpoint of library {have['name']!r} ({len(have['behaviors'])} behaviors), "
+        f"not of {library!r} ({len(behaviors)} behaviors): {diff}"
+    )
+
+
+def load_net(
+    path: Path, behaviors: list[str] | None = None, library: str | None = None
+) -> tuple[SelectorNet, TrainConfig, dict]:
+    """The network of a checkpoint (eval mode), its config and the payload; with ``behaviors``,
+    refuses a checkpoint of another library."""
+    payload = load_checkpoint(path)
+    if behaviors is not None:
+        check_library(payload, behaviors, library or "?", Path(path))
+    config = checkpoint_config(payload, Path(path))
+    net = SelectorNet(config.model, list(payload["library"]["behaviors"]))
+    net.load_state_dict(payload["model"])
+    net.eval()
+    return net, config, payload
+
+
+def init_from(net: SelectorNet, path: Path) -> list[str]:
+    """Warm-start ``net`` from a checkpoint of the same model config: every weight, and the key
+    of every behavior both libraries have; returns the behaviors that got new keys. A behavior
+    of the checkpoint missing from ``net``'s library is an error (keys are never dropped)."""
+    payload = load_checkpoint(path)
+    old = list(payload["library"]["behaviors"])
+    dropped = [b for b in old if b not in net.behaviors]
+    if dropped:
+        raise ConfigError(f"{path}: the library lacks behaviors of the checkpoint {dropped[:3]}; keys are only added")
+    config = checkpoint_config(payload, Path(path))
+    if to_dict(config.model) != to_dict(net.config):
+        raise ConfigError(
+            f"{path}: model config differs from this run's ({first_difference(config.model, net.config)})"
+        )
+    target = list(net.behaviors)
+    src = SelectorNet(config.model, old)
+    src.load_state_dict(payload["model"])
+    new = [b for b in target if b not in old]
+    src.keys.add(new)
+    src.keys.reorder(target)
+    net.load_state_dict(src.state_dict())
+    return new
+
+
+def first_difference(a: Any, b: Any, prefix: str = "model") -> str:
+    """``field: x vs y`` of the first field where two configs differ."""
+    da, db = to_dict(a), to_dict(b)
+
+    def walk(x: Any, y: Any, where: str) -> str | None:
+        if isinstance(x, dict) and isinstance(y, dict):
+            for k in x:
+                found = walk(x[k], y.get(k), f"{where}.{k}")
+                if found:
+                    return found
+            return None
+        return None if x == y else f"{where}: {x!r} vs {y!r}"
+
+    return walk(da, db, prefix) or "no difference"

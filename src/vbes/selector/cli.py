@@ -1,0 +1,263 @@
+"""Command-line entry points of the selector, for :func:`vbes.cli.build_parser` to attach:
+:func:`add_commands` (``vbes train selector``, ``vbes selector predict|pictures``) and
+:func:`add_bench` (``vbes bench selector``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from vbes.config import ConfigError
+
+VIEW_KEYS = ("rgb", "depth", "intrinsics", "world_T_cam")
+DATA_HELP = "scene store written by vbes collect, or sim:CATALOGUE[:SCENES] to render scenes from the simulator"
+
+
+def _threads(args: argparse.Namespace) -> None:
+    if getattr(args, "threads", None):
+        import torch
+
+        torch.set_num_threads(args.threads)
+
+
+def _train_config(args: argparse.Namespace):
+    from vbes.config import deep_merge, from_dict, read_json, to_dict
+    from vbes.selector.config import TrainConfig, preset
+
+    base = to_dict(preset(args.preset))
+    if args.config:
+        base = deep_merge(base, read_json(args.config))
+    flags = {
+        "steps": args.steps,
+        "mode": args.mode,
+        "batch_size": args.batch_size,
+        "time_limit_min": args.time_limit,
+        "val_every": args.val_every,
+        "seed": args.seed,
+        "device": args.device,
+    }
+    config = from_dict(TrainConfig, deep_merge(base, {k: v for k, v in flags.items() if v is not None}), "train")
+    config.validate()
+    return config
+
+
+def _cmd_train_selector(args: argparse.Namespace) -> int:
+    from vbes.selector.data import open_data
+    from vbes.selector.train import train_selector
+
+    _threads(args)
+    config = _train_config(args)
+    data = open_data(
+        args.data, config.views_per_scene, config.val_fraction, config.seed, not args.no_progress, args.val_data
+    )
+    init = Path(args.init) if args.init else None
+    summary = train_selector(config, data, Path(args.out), init=init, progress=not args.no_progress)
+    best = summary["best"] or {}
+    metrics = best.get("metrics", {})
+    print(
+        f"selector {config.preset}: {summary['steps']} steps ({summary['stopped_by']}), "
+        f"{summary['elapsed_s']:.0f} s, {summary['samples_per_s']} samples/s; best at step {best.get('step')}: "
+        + ", ".join(f"{k} {_fmt(metrics.get(k))}" for k in ("auc", "selection", "oracle", "best_single", "random"))
+    )
+    out = Path(args.out)
+    print(f"checkpoints: {out / 'best.pt'}, {out / 'checkpoint.pt'}; summary: {out / 'summary.json'}")
+    return 0
+
+
+def _fmt(value: Any) -> str:
+    return "-" if value is None else f"{value:.3f}" if isinstance(value, float) else str(value)
+
+
+def _scene_items(args: argparse.Namespace, count: int, views: int) -> tuple[list[dict[str, Any]], Any]:
+    """``count`` scene items of ``views`` views named by --views FILE.npz or --data SPEC (+ --split, --scene)."""
+    import numpy as np
+
+    from vbes.selector.data import open_data
+
+    if args.views:
+        path = Path(args.views)
+        if not path.is_file():
+            raise ConfigError(f"--views {path}: no such file")
+        with np.load(path, allow_pickle=False) as f:
+            item = {k: f[k] for k in f.files}
+        missing = [k for k in VIEW_KEYS if k not in item]
+        if missing:
+            raise ConfigError(f"--views {path}: missing arrays {missing} (need rgb, depth, intrinsics, world_T_cam)")
+        return [item], None
+    if not args.data:
+        raise ConfigError("give the scene with --views FILE.npz or --data SPEC")
+    data = open_data(args.data, views, progress=False)
+    source = data.val if args.split == "val" else data.train
+    if not 0 <= args.scene < len(source):
+        raise ConfigError(f"--scene: expected 0..{len(source) - 1} ({args.split} scenes), got {args.scene}")
+    return [source[i] for i in range(args.scene, min(len(source), args.scene + count))], data
+
+
+def _cmd_selector_predict(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from vbes.selector.inference import Selector
+
+    _threads(args)
+    items, data = _scene_items(args, 1, args.num_views)
+    library = data.behaviors if data is not None else args.library
+    selector = Selector.load(args.checkpoint, library, device=args.device)
+    item = {k: v[: args.num_views] if k in VIEW_KEYS else v for k, v in items[0].items()}
+    box = None
+    if args.box == "gt":
+        if "box_center" not in item:
+            raise ConfigError("--box gt: the scene has no box_center / box_half_extents")
+        box = (item["box_center"], item["box_half_extents"])
+    source = "depth" if args.box == "depth" else "detector"
+    pred = selector.predict(item, box=box, box_source=source)
+    again = selector.predict(item, box=box, box_source=source)  # warm: the latency a loop sees
+    c, h = (np.round(a.astype(float), 3).tolist() for a in (pred.box_center, pred.box_half_extents))
+    print(f"box ({pred.box_source}): centre {c} half-extents {h}")
+    labels = dict(zip(selector.behaviors, item.get("labels", []), strict=False))
+    tried = dict(zip(selector.behaviors, item.get("label_mask", np.ones(len(labels))), strict=False))
+    for name, p in pred.ranking[: args.top]:
+        outcome = "" if name not in labels else "success" if labels[name] > 0.5 else "failure"
+        outcome = "not tried" if outcome and tried[name] < 0.5 else outcome
+        print(f"{name:<24} {p:.3f}" + (f"  stored: {outcome}" if outcome else ""))
+    print(f"latency: {pred.latency_ms:.1f} ms first call, {again.latency_ms:.1f} ms warm ({len(item['rgb'])} views)")
+    if args.json:
+        print(json.dumps({"box_source": pred.box_source, "box_center": c, "ranking": pred.ranking}))
+    return 0
+
+
+def _cmd_selector_pictures(args: argparse.Namespace) -> int:
+    from vbes.selector.checkpoint import checkpoint_config, load_checkpoint, load_net
+    from vbes.selector.pictures import write_pictures
+
+    _threads(args)
+    path = Path(args.checkpoint)
+    items, data = _scene_items(args, args.scenes, checkpoint_config(load_checkpoint(path), path).views_per_scene)
+    names, library = (data.behaviors, data.library) if data is not None else (None, None)
+    net, config, _ = load_net(path, names, library)
+    for path in write_pictures(net, config, items, Path(args.out)):
+        print(f"picture: {path}")
+    return 0
+
+
+def _cmd_bench_selector(args: argparse.Namespace) -> int:
+    from vbes.bench.selector import bench_selector, format_results
+
+    _threads(args)
+    print(format_results(bench_selector(args.preset, args.steps, args.rounds)))
+    return 0
+
+
+def _threads_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch CPU threads (default: torch's choice, all cores); 1 where other jobs share the cores",
+    )
+
+
+def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
+    """``selector`` under an existing ``train`` subcommand group."""
+    tr = train_sub.add_parser(
+        "selector",
+        help="train (or resume) the visually-grounded selector on scenes with interaction labels",
+        description="Train the GRNN 3D features, the self-supervised heads (occupancy, view prediction), the "
+        "3D detector and one key per behavior (eq. 4) on a scene store, validating on held-out objects. "
+        "Writes checkpoint.pt (resumable), best.pt (best validation), history.json, summary.json and tb/ "
+        "under --out; running the same command again resumes.",
+    )
+    tr.add_argument("--data", required=True, help=DATA_HELP)
+    tr.add_argument(
+        "--preset", choices=["tiny", "small", "paper"], default="small", help="config preset (default: small)"
+    )
+    tr.add_argument(
+        "--config", default=None, help="JSON file of TrainConfig fields over the preset (flags override it)"
+    )
+    tr.add_argument(
+        "--val-data",
+        default=None,
+        help="a second scene store to validate on (e.g. the test split collected with --all-behaviors); "
+        "default: --data's test scenes, else a held-out share of its objects",
+    )
+    tr.add_argument("--out", default="runs/selector", help="run folder (default: runs/selector)")
+    tr.add_argument(
+        "--mode",
+        choices=["joint", "pretrain", "keys"],
+        default=None,
+        help="joint: all losses (default); pretrain: self-supervised only, no labels; keys: frozen features",
+    )
+    tr.add_argument("--init", default=None, help="warm-start from this checkpoint (new behaviors get new keys)")
+    tr.add_argument("--steps", type=int, default=None, help="training steps in all (default: the preset's)")
+    tr.add_argument("--batch-size", type=int, default=None, help="scenes per step (default: the preset's)")
+    tr.add_argument("--time-limit", type=float, default=None, help="stop after this many minutes of training")
+    tr.add_argument("--val-every", type=int, default=None, help="steps between validations")
+    tr.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
+    tr.add_argument("--device", default=None, help="cpu or cuda[:N] (default: the preset's; paper: cuda)")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _threads_option(tr)
+    tr.set_defaults(func=_cmd_train_selector)
+    return tr
+
+
+def _scene_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("checkpoint", help="selector checkpoint (best.pt or checkpoint.pt of a run)")
+    parser.add_argument("--data", default=None, help=DATA_HELP)
+    parser.add_argument("--split", choices=["val", "train"], default="val", help="scenes of --data (default: val)")
+    parser.add_argument("--scene", type=int, default=0, help="index of the (first) scene in the split (default: 0)")
+    parser.add_argument("--views", default=None, help="NPZ file with arrays rgb, depth, intrinsics, world_T_cam")
+    _threads_option(parser)
+
+
+def add_commands(sub: Any) -> None:
+    """Add ``train selector`` and the ``selector`` group (predict, pictures) to the top-level
+    subparsers of ``vbes``."""
+    train = sub.add_parser("train", help="train learned components (the selector)")
+    add_train_selector(train.add_subparsers(dest="train", required=True, metavar="WHAT"))
+
+    sel = sub.add_parser("selector", help="use a trained selector: predict, pictures")
+    sel_sub = sel.add_subparsers(dest="selector_cmd", required=True, metavar="ACTION")
+    pr = sel_sub.add_parser(
+        "predict",
+        help="rank the behaviors for one scene, with the object's box and the latency",
+        description="Load a checkpoint, lift the scene's views, find the object (detector, classical box from "
+        "depth, or the ground truth) and print the behaviors ranked by predicted success.",
+    )
+    _scene_options(pr)
+    pr.add_argument("--box", choices=["detector", "depth", "gt"], default="detector", help="where the box comes from")
+    pr.add_argument("--library", default=None, help="with --views: refuse a checkpoint of another library")
+    pr.add_argument("--top", type=int, default=10, help="behaviors to print (default: 10)")
+    pr.add_argument("--num-views", type=int, default=3, help="views of the scene to use (default: 3)")
+    pr.add_argument("--device", default="cpu", help="cpu or cuda[:N] (default: cpu)")
+    pr.add_argument("--json", action="store_true", help="also print the result as one JSON line")
+    pr.set_defaults(func=_cmd_selector_predict)
+    pic = sel_sub.add_parser(
+        "pictures",
+        help="input views, predicted vs true occupancy and held-out view, behavior scores (PNG)",
+        description="For --scenes scenes from --scene on: a PNG with the input views, predicted and true "
+        "occupancy (top-down and a slice through the object), the predicted and the real held-out view and "
+        "the behavior scores coloured by the stored outcomes.",
+    )
+    _scene_options(pic)
+    pic.add_argument("--scenes", type=int, default=3, help="how many scenes (default: 3)")
+    pic.add_argument("--out", default="runs/selector/pictures", help="folder for the PNGs")
+    pic.set_defaults(func=_cmd_selector_pictures)
+
+
+def add_bench(bench_sub: Any) -> None:
+    """Add ``selector`` to the subparsers of ``vbes bench``."""
+    b = bench_sub.add_parser(
+        "selector",
+        help="selector training samples/s and 3-view inference ms beside the FLOPs of one forward pass",
+        description="Count the FLOPs of one forward pass (torch.utils.flop_counter), time training steps and "
+        "3-view inference of a preset on synthetic scenes, and a dense matmul measured in the same run as the "
+        "baseline rate of this CPU; prints achieved GFLOP/s of each.",
+    )
+    b.add_argument(
+        "--preset", choices=["tiny", "small", "paper"], default="small", help="config preset (default: small)"
+    )
+    b.add_argument("--steps", type=int, default=10, help="timed training steps per round (default: 10)")
+    b.add_argument("--rounds", type=int, default=3, help="alternating rounds (default: 3)")
+    _threads_option(b)
+    b.set_defaults(func=_cmd_bench_selector)

@@ -1,0 +1,190 @@
+"""Typed configs of the selector and its training, with the presets tiny / small / paper.
+
+* ``tiny``: seconds on one core; for the tests.
+* ``small``: the CPU default: a 32 x 32 x 16 memory of 2 cm cells over 0.64 x 0.64 x 0.32 m
+  (features at full resolution), 3 input views, 8^3 x 16 crops; ~9 training samples/s on
+  one core, so 6000 steps of batch 2 fit the 30-minute limit on 2 cores.
+* ``paper``: the authors' numbers (SPEC section 4): 64^3 memory over 1 m, a 32^3 feature grid,
+  5 input views, 16^3 x 64 object crops, 32 depth planes at 64 x 64, Adam 1e-3, batch 2,
+  40k iterations; for a GPU.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+from vbes.config import ConfigError, require
+from vbes.perception.detector import DetectorConfig
+from vbes.perception.grnn import GridConfig, GRNNConfig
+from vbes.perception.heads import ViewConfig
+from vbes.sim.scene import SceneConfig
+
+Mode = Literal["joint", "pretrain", "keys"]
+
+
+def _table_top() -> tuple[float, float, float]:
+    return tuple(float(v) for v in SceneConfig().table_top_center)  # type: ignore[return-value]
+
+
+@dataclass
+class ModelConfig:
+    """Everything that fixes the network's shapes (a checkpoint is only valid with its own)."""
+
+    grid: GridConfig = field(default_factory=GridConfig)
+    grnn: GRNNConfig = field(default_factory=GRNNConfig)
+    view: ViewConfig = field(default_factory=ViewConfig)
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    crop_size: float = 0.32
+    """Side of the cube cropped around the object's box centre (metres; authors: 0.32)."""
+    crop_cells: int = 8
+    """Cells per side of the crop (the key is crop_cells^3 x feature_dim long)."""
+    logit_scale: float | None = None
+    """Divides <F, kappa_i>; default sqrt(crop_cells^3), so initial logits are O(1)."""
+    table_top_center: tuple[float, float, float] = field(default_factory=_table_top)
+    """World point the grid is placed around (the scene's table-top centre)."""
+
+    def validate(self, field_name: str = "model") -> None:
+        f = field_name
+        self.grid.validate(f"{f}.grid")
+        self.grnn.validate(f"{f}.grnn")
+        self.view.validate(f"{f}.view")
+        self.detector.validate(f"{f}.detector")
+        require(self.crop_size > 0, f"{f}.crop_size", "a positive size", self.crop_size)
+        require(self.crop_cells > 0, f"{f}.crop_cells", "a positive count", self.crop_cells)
+        require(
+            self.logit_scale is None or self.logit_scale > 0, f"{f}.logit_scale", "a positive scale", self.logit_scale
+        )
+
+    @property
+    def key_length(self) -> int:
+        return self.crop_cells**3 * self.grnn.feature_dim
+
+
+@dataclass
+class LossConfig:
+    """Weights of eq. 4: ``occupancy + view + lambda_afford * afford`` (+ the detector's loss)."""
+
+    lambda_afford: float = 1.0
+    occupancy: float = 1.0
+    view: float = 1.0
+    detector: float = 1.0
+
+
+@dataclass
+class TrainConfig:
+    """One training run of the selector."""
+
+    preset: str = "small"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    mode: Mode = "joint"
+    """joint: all losses (eq. 4); pretrain: occupancy + view prediction only, no labels needed;
+    keys: the 3D network frozen, only the behavior keys learn (the "w/o fine-tuning" ablation)."""
+    input_views: int = 3
+    """Views lifted into the grid per sample (a further one is the view-prediction target)."""
+    target_views: int = 8
+    """Views per sample whose point clouds make the occupancy target (all loaded ones at most)."""
+    batch_size: int = 2
+    lr: float = 1e-3
+    steps: int = 3000
+    time_limit_min: float | None = None
+    """Stop (checkpointed, resumable) once training has run this long."""
+    val_every: int = 250
+    """Steps between validations on the held-out objects."""
+    val_scenes: int | None = None
+    """Validate on at most this many held-out scenes (default: all)."""
+    val_fraction: float = 0.25
+    """Share of the objects held out for validation when the data has no split of its own."""
+    best_metric: Literal["selection", "auc", "loss"] = "selection"
+    """Validation figure that picks best.pt (selection success; loss when there are no labels)."""
+    checkpoint_every: int = 250
+    log_every: int = 10
+    seed: int = 0
+    device: str = "cpu"
+    """Where the network runs: cpu, cuda, cuda:1, ..."""
+
+    def validate(self) -> None:
+        self.model.validate()
+        require(self.input_views >= 1, "input_views", "an integer >= 1", self.input_views)
+        require(self.target_views >= 1, "target_views", "an integer >= 1", self.target_views)
+        require(self.batch_size >= 1, "batch_size", "an integer >= 1", self.batch_size)
+        require(self.lr > 0, "lr", "a positive learning rate", self.lr)
+        require(self.steps >= 1, "steps", "an integer >= 1", self.steps)
+        for name in ("val_every", "checkpoint_every", "log_every"):
+            require(getattr(self, name) >= 1, name, "an integer >= 1", getattr(self, name))
+        require(0 < self.val_fraction < 1, "val_fraction", "a fraction in (0, 1)", self.val_fraction)
+        limit = self.time_limit_min
+        require(limit is None or limit > 0, "time_limit_min", "a positive number of minutes", limit)
+        self.torch_device()
+
+    def torch_device(self):
+        """The device, refused with a one-line error where this machine lacks it."""
+        import torch
+
+        try:
+            device = torch.device(self.device)
+        except RuntimeError:
+            raise ConfigError(f"device: expected cpu or cuda[:N], got {self.device!r}") from None
+        if device.type == "cuda" and not torch.cuda.is_available():
+            raise ConfigError(f"device: {self.device!r} is not available on this machine (use --device cpu)")
+        return device
+
+    @property
+    def use_labels(self) -> bool:
+        return self.mode != "pretrain"
+
+    @property
+    def views_per_scene(self) -> int:
+        """Views to load per scene: the occupancy-target views, and at least the inputs twice
+        (validation's second draw for view invariance) plus the view-prediction target."""
+        return max(self.target_views, 2 * self.input_views, self.input_views + 1)
+
+
+def _model(
+    grid: GridConfig,
+    channels: tuple[int, int, int],
+    feature_dim: int,
+    view: tuple[int, int],
+    crop_cells: int,
+    up_levels: Literal[2, 3] = 3,
+    fusion: Literal["features", "input"] = "input",
+) -> ModelConfig:
+    """A model whose head widths follow the feature width; ``view`` = (image side, depth planes)."""
+    return ModelConfig(
+        grid=grid,
+        grnn=GRNNConfig(channels=channels, feature_dim=feature_dim, up_levels=up_levels, fusion=fusion),
+        view=ViewConfig(size=(view[0], view[0]), planes=view[1], hidden=2 * feature_dim),
+        detector=DetectorConfig(hidden=feature_dim),
+        crop_cells=crop_cells,
+    )
+
+
+def tiny() -> TrainConfig:
+    model = _model(GridConfig(shape=(8, 16, 16)), (8, 16, 16), 8, (16, 8), crop_cells=4)
+    return TrainConfig("tiny", model, input_views=2, target_views=4, steps=20, val_every=10, checkpoint_every=10)
+
+
+def small() -> TrainConfig:
+    model = _model(GridConfig(shape=(16, 32, 32)), (16, 32, 64), 16, (32, 16), crop_cells=8)
+    return TrainConfig(
+        "small", model, input_views=3, target_views=8, steps=6000, time_limit_min=30.0, val_every=500, val_scenes=120
+    )
+
+
+def paper() -> TrainConfig:
+    grid = GridConfig(extent=(1.0, 1.0, 1.0), offset=(0.0, 0.0, 0.0), shape=(64, 64, 64))
+    model = _model(grid, (32, 64, 128), 64, (64, 32), crop_cells=16, up_levels=2, fusion="features")
+    steps = {"steps": 40_000, "val_every": 2000, "checkpoint_every": 1000}
+    return TrainConfig("paper", model, input_views=5, target_views=30, device="cuda", **steps)
+
+
+PRESETS: dict[str, Callable[[], TrainConfig]] = {"tiny": tiny, "small": small, "paper": paper}
+
+
+def preset(name: str) -> TrainConfig:
+    """The preset of that name (a fresh copy)."""
+    if name not in PRESETS:
+        raise ConfigError(f"preset: expected one of {list(PRESETS)}, got {name!r}")
+    return PRESETS[name]()

@@ -1,0 +1,303 @@
+"""From scene items (the data contract of ``vbes.data.SceneDataset``) to network batches.
+
+An item is a dict of numpy arrays: ``rgb`` uint8 [S, H, W, 3], ``depth`` float32 [S, H, W]
+(z-depth, metres), ``intrinsics`` [S, 3, 3], ``world_T_cam`` [S, 4, 4] (OpenCV camera to
+world), ``box_center`` [3], ``box_half_extents`` [3] (world axis-aligned box), ``labels`` [N]
+(success per behavior), ``label_mask`` [N] (1 where the behavior was tried), and ``category``,
+``object`` (str), ``scene`` (int). Every view is checked before use (sizes, finite depth,
+rigid extrinsics): bad input is a one-line :class:`ConfigError` naming it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from vbes import geometry
+from vbes.config import ConfigError
+
+ARRAY_KEYS = ("rgb", "depth", "intrinsics", "world_T_cam", "box_center", "box_half_extents", "labels", "label_mask")
+
+
+class SceneSource(Protocol):
+    """A map-style dataset of scene items."""
+
+    def __len__(self) -> int: ...
+
+    def __getitem__(self, index: int) -> dict[str, Any]: ...
+
+
+@dataclass
+class DataSplits:
+    """Training and held-out scenes, and the behavior library their labels refer to."""
+
+    train: SceneSource
+    val: SceneSource
+    behaviors: list[str]
+    library: str
+    """Name of the library spec the labels were collected with."""
+
+
+@dataclass
+class ViewBatch:
+    """Posed RGB-D views, ``B x S`` of them."""
+
+    rgb: Tensor  # B x S x 3 x H x W float in [0, 1]
+    depth: Tensor  # B x S x H x W
+    K: Tensor  # B x S x 3 x 3
+    world_T_cam: Tensor  # B x S x 4 x 4
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return int(self.depth.shape[-2]), int(self.depth.shape[-1])
+
+    def select(self, index: Tensor) -> ViewBatch:
+        """Views ``index [B, S']`` of each item."""
+
+        def take(t: Tensor) -> Tensor:
+            idx = index.reshape(*index.shape, *([1] * (t.dim() - 2))).expand(-1, -1, *t.shape[2:])
+            return torch.gather(t, 1, idx)
+
+        return ViewBatch(take(self.rgb), take(self.depth), take(self.K), take(self.world_T_cam))
+
+    def to(self, device: torch.device | str) -> ViewBatch:
+        return ViewBatch(*(t.to(device) for t in (self.rgb, self.depth, self.K, self.world_T_cam)))
+
+
+@dataclass
+class SceneBatch:
+    """What one training or validation step needs."""
+
+    inputs: ViewBatch
+    query: ViewBatch | None
+    """One held-out view per item (view prediction), when there are views to spare."""
+    targets: ViewBatch
+    """The views whose point clouds make the occupancy target."""
+    box_center: Tensor  # B x 3
+    box_half_extents: Tensor  # B x 3
+    labels: Tensor | None  # B x N
+    label_mask: Tensor | None  # B x N
+
+    def to(self, device: torch.device | str) -> SceneBatch:
+        def move(t: Any) -> Any:
+            return None if t is None else t.to(device)
+
+        return SceneBatch(
+            *(move(t) for t in (self.inputs, self.query, self.targets, self.box_center, self.box_half_extents)),
+            move(self.labels),
+            move(self.label_mask),
+        )
+
+
+def check_views(
+    rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, world_T_cam: np.ndarray, where: str = "views"
+) -> None:
+    """One-line ConfigError unless the views are usable: S x H x W x 3 colour, S x H x W finite
+    depth of the same size, S x 3 x 3 intrinsics, S x 4 x 4 rigid extrinsics."""
+    rgb, depth, K, world_T_cam = (np.asarray(a) for a in (rgb, depth, K, world_T_cam))
+    if rgb.ndim != 4 or rgb.shape[-1] != 3:
+        raise ConfigError(f"{where}.rgb: expected S x H x W x 3 colour images, got shape {rgb.shape}")
+    s = rgb.shape[0]
+    if depth.shape != rgb.shape[:3]:
+        raise ConfigError(f"{where}.depth: expected shape {rgb.shape[:3]} (one per colour image), got {depth.shape}")
+    if K.shape != (s, 3, 3):
+        raise ConfigError(f"{where}.intrinsics: expected shape {(s, 3, 3)}, got {K.shape}")
+    if world_T_cam.shape != (s, 4, 4):
+        raise ConfigError(f"{where}.world_T_cam: expected shape {(s, 4, 4)}, got {world_T_cam.shape}")
+    for i in range(s):
+        bad = int((~np.isfinite(depth[i])).sum())
+        if bad:
+            raise ConfigError(f"{where}[{i}].depth: expected finite depth, got {bad} NaN/inf pixels")
+        if not np.all(np.isfinite(K[i])) or K[i, 0, 0] <= 0 or K[i, 1, 1] <= 0:
+            raise ConfigError(f"{where}[{i}].intrinsics: expected finite focal lengths > 0, got {K[i].tolist()}")
+        if not geometry.is_rigid(world_T_cam[i], tol=1e-4):
+            raise ConfigError(
+                f"{where}[{i}].world_T_cam: expected a rigid transform, got {np.round(world_T_cam[i], 4).tolist()}"
+            )
+
+
+def views_from_list(views: Sequence[Any], where: str = "views") -> dict[str, np.ndarray]:
+    """Stack :class:`vbes.sim.View`-like objects (rgb, depth, K, world_T_cam) into item arrays,
+    refusing views of different sizes."""
+    if not views:
+        raise ConfigError(f"{where}: expected at least one view")
+    first = np.asarray(views[0].rgb).shape
+    for i, v in enumerate(views):
+        if np.asarray(v.rgb).shape != first or np.asarray(v.depth).shape != first[:2]:
+            raise ConfigError(
+                f"{where}[{i}]: expected a {first[1]} x {first[0]} view like views[0], "
+                f"got rgb {np.asarray(v.rgb).shape} and depth {np.asarray(v.depth).shape}"
+            )
+    return {
+        "rgb": np.stack([np.asarray(v.rgb) for v in views]),
+        "depth": np.stack([np.asarray(v.depth, dtype=np.float32) for v in views]),
+        "intrinsics": np.stack([np.asarray(v.K, dtype=np.float32) for v in views]),
+        "world_T_cam": np.stack([np.asarray(v.world_T_cam, dtype=np.float32) for v in views]),
+    }
+
+
+def collate(items: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Stack items into tensors with a leading batch dimension (strings and ints as lists)."""
+    shapes = {tuple(np.shape(it["rgb"])) for it in items}
+    if len(shapes) > 1:
+        raise ConfigError(f"batch: scenes have views of different sizes {sorted(shapes)}; use one image size")
+    out: dict[str, Any] = {}
+    for key in items[0]:
+        values = [it[key] for it in items]
+        if key in ARRAY_KEYS:
+            out[key] = torch.from_numpy(np.stack([np.asarray(v) for v in values]))
+        else:
+            out[key] = list(values)
+    return out
+
+
+def view_batch(rgb: Tensor, depth: Tensor, K: Tensor, world_T_cam: Tensor) -> ViewBatch:
+    """Network-ready views from collated arrays (``rgb`` uint8 B x S x H x W x 3)."""
+    return ViewBatch(rgb.permute(0, 1, 4, 2, 3).float() / 255.0, depth.float(), K.float(), world_T_cam.float())
+
+
+def choose_views(count: int, batch: int, input_views: int, target_views: int, rng: np.random.Generator) -> tuple:
+    """Per item a random order of its ``count`` views: the inputs, the query (or None) and the
+    occupancy-target views (all of them up to ``target_views``)."""
+    if count < input_views:
+        raise ConfigError(f"data: scenes have {count} views, the config lifts input_views={input_views}")
+    order = torch.from_numpy(np.stack([rng.permutation(count) for _ in range(batch)]))
+    inputs = order[:, :input_views]
+    query = order[:, input_views : input_views + 1] if count > input_views else None
+    targets = order[:, : max(input_views + 1, min(target_views, count))]
+    return inputs, query, targets
+
+
+def to_batch(
+    collated: dict[str, Any], input_views: int, target_views: int, rng: np.random.Generator, labels: bool = True
+) -> SceneBatch:
+    """A :class:`SceneBatch` from collated items, with the views of every item drawn by ``rng``."""
+    for b in range(collated["rgb"].shape[0]):
+        check_views(
+            collated["rgb"][b].numpy(),
+            collated["depth"][b].numpy(),
+            collated["intrinsics"][b].numpy(),
+            collated["world_T_cam"][b].numpy(),
+            where=f"scene {_scene_name(collated, b)} views",
+        )
+    views = view_batch(collated["rgb"], collated["depth"], collated["intrinsics"], collated["world_T_cam"])
+    b, s = views.depth.shape[:2]
+    inputs, query, targets = choose_views(s, b, input_views, target_views, rng)
+    return SceneBatch(
+        inputs=views.select(inputs),
+        query=None if query is None else views.select(query),
+        targets=views.select(targets),
+        box_center=collated["box_center"].float(),
+        box_half_extents=collated["box_half_extents"].float(),
+        labels=collated["labels"].float() if labels and "labels" in collated else None,
+        label_mask=collated["label_mask"].float() if labels and "label_mask" in collated else None,
+    )
+
+
+def _scene_name(collated: dict[str, Any], b: int) -> str:
+    scene = collated.get("scene")
+    return str(scene[b]) if scene is not None else str(b)
+
+
+def split_by_object(objects: Sequence[str], fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """Item indices of training and held-out objects: a seeded ``fraction`` of the distinct
+    object names (at least one, and at least one left to train on)."""
+    names = sorted(set(objects))
+    if len(names) < 2:
+        raise ConfigError(f"data: validation holds out objects, but all scenes show one object ({names})")
+    rng = np.random.default_rng(seed)
+    held = set(rng.permutation(names)[: min(len(names) - 1, max(1, round(fraction * len(names))))])
+    train = [i for i, o in enumerate(objects) if o not in held]
+    val = [i for i, o in enumerate(objects) if o in held]
+    return train, val
+
+
+class Subset:
+    """Items ``indices`` of a source."""
+
+    def __init__(self, source: SceneSource, indices: Sequence[int]):
+        self.source, self.indices = source, list(indices)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        return self.source[self.indices[index]]
+
+
+def open_data(
+    spec: str,
+    views: int,
+    val_fraction: float = 0.25,
+    seed: int = 0,
+    progress: bool = True,
+    val_spec: str | None = None,
+) -> DataSplits:
+    """Training data named on the command line: ``sim:CATALOGUE[:SCENES]`` renders scenes straight
+    from the simulator (synthetic labels; for development and tests), anything else is a scene
+    store written by ``vbes collect``, read with ``views`` views drawn per item. ``val_spec``:
+    a second store (e.g. the test split collected with every behavior) to validate on."""
+    if val_spec is not None:
+        return _open_two_stores(Path(spec), Path(val_spec), views, seed)
+    if spec.startswith("sim:"):
+        from vbes.selector.simdata import SimSceneConfig, sim_splits
+
+        parts = spec.split(":")
+        if len(parts) > 3 or (len(parts) == 3 and not parts[2].isdigit()):
+            raise ConfigError(f"--data {spec!r}: expected sim:CATALOGUE or sim:CATALOGUE:SCENES")
+        config = SimSceneConfig(catalogue=parts[1], seed=seed)
+        if len(parts) == 3:
+            config.train_scenes = int(parts[2])
+            config.val_scenes = max(1, int(parts[2]) // 4)
+        return sim_splits(config, progress=progress)
+    return _open_store(Path(spec), views, val_fraction, seed)
+
+
+def _open_store(path: Path, views: int, val_fraction: float, seed: int) -> DataSplits:
+    """The store's training scenes, and its test scenes (held-out objects) for validation; a
+    store without test scenes holds out a share of its training objects instead."""
+    from vbes.data import SceneDataset
+
+    if not path.exists():
+        raise ConfigError(f"--data {path}: no such scene store (or use sim:CATALOGUE)")
+    probe = SceneDataset(path, views=None)
+    count = min(views, int(probe.header["views"]))
+    train = SceneDataset(path, split="train", views=count, seed=seed)
+    val: SceneSource = SceneDataset(path, split="test", views=count, seed=seed + 1)
+    if len(val) == 0:
+        kept, held = split_by_object(train.objects, val_fraction, seed)
+        train, val = Subset(train, kept), Subset(train, held)
+    return DataSplits(train, val, list(probe.behaviors), probe.library.name)
+
+
+def _open_two_stores(train_path: Path, val_path: Path, views: int, seed: int) -> DataSplits:
+    """Train on every scene of one store, validate on every scene of another of the same library."""
+    from vbes.data import SceneDataset
+
+    for flag, path in (("--data", train_path), ("--val-data", val_path)):
+        if not path.exists():
+            raise ConfigError(f"{flag} {path}: no such scene store")
+    train = SceneDataset(train_path, views=None)
+    val = SceneDataset(val_path, views=None)
+    if list(val.behaviors) != list(train.behaviors):
+        raise ConfigError(
+            f"--val-data {val_path}: library {val.library.name!r} ({len(val.behaviors)} behaviors) differs from "
+            f"--data's {train.library.name!r} ({len(train.behaviors)} behaviors)"
+        )
+    count = min(views, int(train.header["views"]), int(val.header["views"]))
+    train = SceneDataset(train_path, views=count, seed=seed)
+    val = SceneDataset(val_path, views=count, seed=seed + 1)
+    return DataSplits(train, val, list(train.behaviors), train.library.name)
+
+
+def set_epoch(source: SceneSource, epoch: int) -> None:
+    """Let a store draw other views for its items (``SceneDataset.set_epoch``), through subsets."""
+    inner = source.source if isinstance(source, Subset) else source
+    if hasattr(inner, "set_epoch"):
+        inner.set_epoch(epoch)

@@ -1,0 +1,121 @@
+"""Using a trained selector: posed RGB-D views (+ optional object box) -> the object's box and
+every behavior ranked by predicted success probability.
+
+    selector = Selector.load("runs/selector/best.pt", library="grasp-30")
+    pred = selector.predict(env.unwrapped.render_views())
+    pred.best, pred.ranking[:3], pred.box_center, pred.latency_ms
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from vbes.config import ConfigError
+from vbes.perception.detector import Boxes, box_from_depth, decode
+from vbes.selector.checkpoint import load_net
+from vbes.selector.config import TrainConfig
+from vbes.selector.data import check_views, view_batch, views_from_list
+from vbes.selector.model import SelectorNet
+
+BoxSource = Literal["detector", "depth"]
+
+
+@dataclass
+class Prediction:
+    ranking: list[tuple[str, float]]
+    """Every behavior with its success probability, most likely first."""
+    box_center: np.ndarray
+    box_half_extents: np.ndarray
+    box_source: str
+    """given, detector or depth (the classical box)."""
+    detections: Boxes | None
+    """All boxes of the learned detector (when it ran), best first."""
+    latency_ms: float
+
+    @property
+    def best(self) -> str:
+        return self.ranking[0][0]
+
+
+def _library_names(library: Any) -> tuple[list[str] | None, str | None]:
+    if library is None:
+        return None, None
+    if isinstance(library, str):
+        from vbes.behaviors.evaluate import library_spec
+
+        library = library_spec(library)
+    if hasattr(library, "behaviors"):
+        return [b.name for b in library.behaviors], library.name
+    return list(library), "given behaviors"
+
+
+class Selector:
+    """A loaded selector network with its config."""
+
+    def __init__(self, net: SelectorNet, config: TrainConfig, library: str):
+        self.net, self.config, self.library = net.eval(), config, library
+
+    @classmethod
+    def load(cls, path: Path | str, library: Any = None, device: str = "cpu") -> Selector:
+        """Load a checkpoint onto ``device``; with ``library`` (a name, a LibrarySpec or behavior
+        names), refuse a checkpoint trained for another library."""
+        names, name = _library_names(library)
+        net, config, payload = load_net(Path(path), names, name)
+        return cls(net.to(replace(config, device=device).torch_device()), config, payload["library"]["name"])
+
+    @property
+    def behaviors(self) -> list[str]:
+        return self.net.behaviors
+
+    @torch.no_grad()
+    def predict(
+        self,
+        views: Sequence[Any] | Mapping[str, np.ndarray],
+        box: tuple[np.ndarray, np.ndarray] | None = None,
+        box_source: BoxSource = "detector",
+    ) -> Prediction:
+        """Rank the behaviors for the object in ``views`` (a list of :class:`vbes.sim.View`, or a
+        mapping with the item arrays rgb, depth, intrinsics, world_T_cam). Without ``box``
+        (centre, half-extents) the object is found by the learned detector or, with
+        ``box_source="depth"``, by the classical box from depth (the detector if that finds none)."""
+        start = time.perf_counter()
+        arrays = views_from_list(views) if not isinstance(views, Mapping) else views
+        rgb, depth, K, pose = (np.asarray(arrays[k]) for k in ("rgb", "depth", "intrinsics", "world_T_cam"))
+        check_views(rgb, depth, K, pose)
+        device = next(self.net.parameters()).device
+        batch = view_batch(*(torch.from_numpy(np.ascontiguousarray(a))[None] for a in (rgb, depth, K, pose)))
+        batch = batch.to(device)
+        scene = self.net.encode(batch)
+        detections = None
+        if box is not None:
+            center, half = (np.asarray(b, dtype=np.float32).reshape(3) for b in box)
+            if not (np.all(np.isfinite(center)) and np.all(np.isfinite(half))):
+                raise ConfigError(f"box: expected a finite centre and half-extents, got {center}, {half}")
+            source = "given"
+        else:
+            found = None
+            if box_source == "depth":
+                memory = self.net.grnn.memory
+                found = box_from_depth(batch.depth[0], batch.K[0], batch.world_T_cam[0], memory, self._table_z)
+                source = "depth"
+            if found is None:
+                detections = decode(self.net.detector(scene.features), scene.grid, self.net.config.detector)[0]
+                found, source = detections, "detector"
+            center, half = found.center[0], found.half_extents[0]
+        at = torch.as_tensor(np.asarray(center), dtype=torch.float32, device=device)[None]
+        probs = torch.sigmoid(self.net.score(scene, at))[0].cpu()
+        order = torch.argsort(probs, descending=True).tolist()
+        ranking = [(self.behaviors[i], float(probs[i])) for i in order]
+        latency = 1000.0 * (time.perf_counter() - start)
+        return Prediction(ranking, np.asarray(center), np.asarray(half), source, detections, latency)
+
+    @property
+    def _table_z(self) -> float:
+        return float(self.net.config.table_top_center[2])

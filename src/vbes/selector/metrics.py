@@ -1,0 +1,62 @@
+"""Validation figures of the selector: success-prediction ROC-AUC, selection success against
+the oracle / best single behavior / random, and average precision of 3D boxes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float | None:
+    """Area under the ROC curve (the Mann-Whitney statistic, ties counted half); None when the
+    labels hold one class only."""
+    from scipy.stats import rankdata
+
+    scores, labels = np.asarray(scores, dtype=np.float64).ravel(), np.asarray(labels).ravel() > 0.5
+    n_pos, n_neg = int(labels.sum()), int((~labels).sum())
+    if n_pos == 0 or n_neg == 0:
+        return None
+    ranks = rankdata(scores)
+    return float((ranks[labels].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def selection(probs: np.ndarray, labels: np.ndarray, mask: np.ndarray, behaviors: list[str]) -> dict[str, Any]:
+    """On the scenes where every behavior was tried: the stored success of the argmax behavior
+    (selection), of the best behavior per scene (oracle), of the single behavior best on these
+    scenes (best single) and of a uniformly random behavior (random, in expectation)."""
+    full = np.all(np.asarray(mask) > 0.5, axis=1)
+    n = int(full.sum())
+    if n == 0:
+        return {"scenes": 0}
+    p, y = np.asarray(probs)[full], np.asarray(labels)[full] > 0.5
+    chosen = y[np.arange(n), p.argmax(1)]
+    per_behavior = y.mean(0)
+    best = int(per_behavior.argmax())
+    oracle = float(y.any(1).mean())
+    picked = float(chosen.mean())
+    return {
+        "scenes": n,
+        "selection": picked,
+        "oracle": oracle,
+        "best_single": float(per_behavior[best]),
+        "best_single_name": behaviors[best],
+        "random": float(y.mean()),
+        "selection_over_oracle": picked / oracle if oracle > 0 else None,
+    }
+
+
+def average_precision(scores: np.ndarray, matched: np.ndarray, n_objects: int) -> float:
+    """AP of ranked detections (``matched``: the detection is the first to hit an object above
+    the IoU threshold), all-point interpolated, over ``n_objects`` ground-truth objects."""
+    if n_objects == 0:
+        return float("nan")
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    tp = np.asarray(matched, dtype=np.float64)[order]
+    if len(tp) == 0:
+        return 0.0
+    recall = np.cumsum(tp) / n_objects
+    precision = np.cumsum(tp) / np.arange(1, len(tp) + 1)
+    envelope = np.maximum.accumulate(precision[::-1])[::-1]
+    steps = np.diff(np.concatenate([[0.0], recall]))
+    return float((steps * envelope).sum())

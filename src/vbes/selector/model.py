@@ -1,0 +1,167 @@
+"""The selector network: GRNN features, the object crop, one key per behavior (paper eq. 1),
+and the self-supervised and detector heads that share the features."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as nnf
+from torch import Tensor, nn
+
+from vbes.config import ConfigError
+from vbes.perception.detector import DetectorHead, detector_loss
+from vbes.perception.geometry import crop, occupancy_target
+from vbes.perception.grnn import GRNN, SceneFeatures
+from vbes.perception.heads import OccupancyHead, ViewPredictionHead, balanced_bce, view_target
+from vbes.selector.config import LossConfig, Mode, ModelConfig
+from vbes.selector.data import SceneBatch, ViewBatch
+
+
+class BehaviorKeys(nn.Module):
+    """``G_i = sigmoid(<F, kappa_i> / scale)``: one learnable key of the crop's shape per behavior."""
+
+    def __init__(self, names: list[str], shape: tuple[int, ...], scale: float, init_std: float = 0.1):
+        super().__init__()
+        _check_names(names, [])
+        self.names = list(names)
+        self.shape = tuple(shape)
+        self.scale = float(scale)
+        self.init_std = init_std
+        self.keys = nn.Parameter(torch.randn(len(names), *shape) * init_std)
+
+    def forward(self, features: Tensor) -> Tensor:
+        """Logits ``[B, K]`` of object features ``[B, *shape]``."""
+        return features.flatten(1) @ self.keys.flatten(1).T / self.scale
+
+    def add(self, names: list[str], generator: torch.Generator | None = None) -> None:
+        """Append keys for new behaviors, keeping every existing key as it is (an optimizer
+        holding the old parameter must be rebuilt)."""
+        _check_names(names, self.names)
+        new = torch.randn(len(names), *self.shape, generator=generator) * self.init_std
+        self.keys = nn.Parameter(torch.cat([self.keys.data, new.to(self.keys.device)]))
+        self.names += list(names)
+
+    def reorder(self, names: list[str]) -> None:
+        """Put the keys in the order of ``names`` (the same set of behaviors)."""
+        if sorted(names) != sorted(self.names):
+            raise ConfigError(f"behaviors: expected a reordering of {self.names}, got {names}")
+        index = torch.tensor([self.names.index(n) for n in names])
+        self.keys = nn.Parameter(self.keys.data[index].clone())
+        self.names = list(names)
+
+
+def _check_names(names: list[str], existing: list[str]) -> None:
+    seen = set(existing)
+    for n in names:
+        if n in seen:
+            raise ConfigError(f"behaviors: {n!r} appears twice")
+        seen.add(n)
+
+
+@dataclass
+class Outputs:
+    """What one forward pass of a batch produced (fields not computed are None)."""
+
+    scene: SceneFeatures
+    logits: Tensor | None = None
+    occupancy: Tensor | None = None
+    occupied: Tensor | None = None
+    free: Tensor | None = None
+    view: Tensor | None = None
+    view_target: Tensor | None = None
+    detector: Tensor | None = None
+
+
+class SelectorNet(nn.Module):
+    """Views -> 3D features -> behavior logits, occupancy, a predicted view and box maps."""
+
+    def __init__(self, config: ModelConfig, behaviors: list[str]):
+        super().__init__()
+        self.config = config
+        memory = config.grid.voxel_grid(config.table_top_center)
+        self.grnn = GRNN(memory, config.grnn)
+        fd = config.grnn.feature_dim
+        self.occupancy = OccupancyHead(fd)
+        self.view = ViewPredictionHead(fd, config.view)
+        self.detector = DetectorHead(fd, config.detector)
+        n = config.crop_cells
+        scale = config.logit_scale or math.sqrt(n**3)
+        self.keys = BehaviorKeys(behaviors, (fd, n, n, n), scale)
+
+    @property
+    def behaviors(self) -> list[str]:
+        return self.keys.names
+
+    @property
+    def crop_box(self) -> tuple[tuple[float, float, float], tuple[int, int, int]]:
+        n, size = self.config.crop_cells, self.config.crop_size
+        return (size, size, size), (n, n, n)
+
+    def encode(self, views: ViewBatch) -> SceneFeatures:
+        return self.grnn(views.rgb, views.depth, views.K, views.world_T_cam)
+
+    def object_features(self, scene: SceneFeatures, centers: Tensor) -> Tensor:
+        """``F(I_v, o)``: the feature grid cropped around box centres ``[B, 3]``."""
+        size, cells = self.crop_box
+        return crop(scene.features, scene.grid, centers, size, cells)
+
+    def score(self, scene: SceneFeatures, centers: Tensor) -> Tensor:
+        """Behavior logits ``[B, K]`` of the objects at ``centers``."""
+        return self.keys(self.object_features(scene, centers))
+
+    def predict_view(self, scene: SceneFeatures, query: ViewBatch) -> Tensor:
+        return self.view(scene.features, scene.grid, query.K[:, 0], query.world_T_cam[:, 0], query.image_size)
+
+    def forward_batch(self, batch: SceneBatch, mode: Mode = "joint") -> Outputs:
+        """Everything the losses of ``mode`` (and the validation figures) need."""
+        if mode == "keys":
+            with torch.no_grad():
+                scene = self.encode(batch.inputs)
+            return Outputs(scene, logits=self.score(scene, batch.box_center))
+        scene = self.encode(batch.inputs)
+        t = batch.targets
+        occupied, free = occupancy_target(t.depth, t.K, t.world_T_cam, scene.grid)
+        out = Outputs(scene, occupancy=self.occupancy(scene.features), occupied=occupied, free=free)
+        if batch.query is not None:
+            out.view = self.predict_view(scene, batch.query)
+            out.view_target = view_target(batch.query.rgb[:, 0], self.config.view.size)
+        if mode == "joint":
+            out.logits = self.score(scene, batch.box_center)
+            out.detector = self.detector(scene.features)
+        return out
+
+    def trainable(self, mode: Mode) -> list[nn.Parameter]:
+        """Parameters trained in ``mode`` (keys mode: the keys alone)."""
+        return [self.keys.keys] if mode == "keys" else list(self.parameters())
+
+
+def afford_loss(logits: Tensor, labels: Tensor, mask: Tensor) -> Tensor:
+    """Eq. 2: BCE of the success labels, averaged over the behaviors actually tried."""
+    bce = nnf.binary_cross_entropy_with_logits(logits, labels, reduction="none")
+    return (bce * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+def losses(net: SelectorNet, out: Outputs, batch: SceneBatch, weights: LossConfig) -> dict[str, Tensor]:
+    """The loss terms present in ``out`` and their weighted sum ``total`` (eq. 4); the afford
+    term only where the batch has labels."""
+    terms: dict[str, Tensor] = {}
+    total = out.scene.features.new_zeros(())
+    if out.occupancy is not None:
+        terms["occupancy"] = balanced_bce(out.occupancy, out.occupied, out.free)
+        total = total + weights.occupancy * terms["occupancy"]
+    if out.view is not None:
+        terms["view"] = nnf.mse_loss(out.view, out.view_target)
+        total = total + weights.view * terms["view"]
+    if out.logits is not None and batch.labels is not None and batch.label_mask is not None:
+        terms["afford"] = afford_loss(out.logits, batch.labels, batch.label_mask)
+        total = total + weights.lambda_afford * terms["afford"]
+    if out.detector is not None:
+        grid = out.scene.grid
+        terms["detector"] = detector_loss(
+            out.detector, grid, batch.box_center, batch.box_half_extents, net.config.detector
+        )
+        total = total + weights.detector * terms["detector"]
+    terms["total"] = total
+    return terms

@@ -1,0 +1,112 @@
+"""A picture of what the selector sees and predicts for one scene: the input views, predicted
+vs true occupancy (top-down above the table, and a vertical slice through the object),
+predicted vs real held-out view, and the behavior scores against the stored outcomes."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from vbes.files import atomic_write_bytes
+from vbes.perception.geometry import VoxelGrid
+from vbes.selector.config import TrainConfig
+from vbes.selector.data import collate, to_batch
+from vbes.selector.model import SelectorNet
+
+
+def _cell(grid: VoxelGrid, point: np.ndarray) -> tuple[int, int, int]:
+    """(k, j, i) of the cell holding a world point (clamped to the grid)."""
+    size = np.array(grid.voxel_size)
+    ijk = np.floor((np.asarray(point) - np.array(grid.lo)) / size).astype(int)
+    ijk = np.clip(ijk, 0, np.array(grid.counts_xyz) - 1)
+    return int(ijk[2]), int(ijk[1]), int(ijk[0])
+
+
+@torch.no_grad()
+def scene_picture(net: SelectorNet, config: TrainConfig, item: dict[str, Any], seed: int = 0) -> bytes:
+    """PNG bytes of the picture of one scene item."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    net.eval()
+    batch = to_batch(collate([item]), config.input_views, config.target_views, np.random.default_rng(seed))
+    out = net.forward_batch(batch.to(next(net.parameters()).device), "joint")
+    batch = batch.to("cpu")
+    grid = out.scene.grid
+    occ_pred = torch.sigmoid(out.occupancy[0, 0]).cpu().numpy()
+    occ_true = out.occupied[0, 0].cpu().numpy()
+    known = np.clip(occ_true + out.free[0, 0].cpu().numpy(), 0, 1)
+    k0 = _cell(grid, np.array(net.config.table_top_center))[0] + 1
+    _, j, _ = _cell(grid, batch.box_center[0].numpy())
+    probs = torch.sigmoid(out.logits[0]).cpu().numpy()
+
+    n_in = batch.inputs.rgb.shape[1]
+    cols = max(n_in, 4)
+    fig = plt.figure(figsize=(2.3 * cols, 9.5))
+    spec = fig.add_gridspec(4, cols, height_ratios=[1, 1, 1, 1.3])
+    for i in range(n_in):
+        ax = fig.add_subplot(spec[0, i])
+        ax.imshow(batch.inputs.rgb[0, i].permute(1, 2, 0).numpy())
+        ax.set_title(f"input view {i}", fontsize=8)
+        ax.axis("off")
+    seen_above = known[k0:].max(0) > 0
+    panels = [
+        ("occupancy above table, predicted", occ_pred[k0:].max(0)),
+        ("occupancy above table, true (grey: unseen)", np.where(seen_above, occ_true[k0:].max(0), 0.5)),
+        (f"x-z slice at y cell {j}, predicted", occ_pred[:, j, :]),
+        (f"x-z slice at y cell {j}, true (grey: unseen)", np.where(known[:, j, :] > 0, occ_true[:, j, :], 0.5)),
+    ]
+    for i, (title, image) in enumerate(panels):
+        ax = fig.add_subplot(spec[1, i])
+        ax.imshow(image, origin="lower", vmin=0, vmax=1, cmap="gray")
+        ax.set_title(title, fontsize=7)
+        ax.axis("off")
+    if out.view is not None:
+        shown = [
+            ("held-out view, predicted", out.view[0]),
+            ("held-out view, real (downsampled)", out.view_target[0]),
+            ("held-out view, real", batch.query.rgb[0, 0]),
+        ]
+        for i, (title, image) in enumerate(shown):
+            ax = fig.add_subplot(spec[2, i])
+            ax.imshow(image.permute(1, 2, 0).clamp(0, 1).cpu().numpy())
+            ax.set_title(title, fontsize=8)
+            ax.axis("off")
+    ax = fig.add_subplot(spec[3, :])
+    labels, mask = item.get("labels"), item.get("label_mask")
+    colors = ["0.6"] * len(probs)
+    if labels is not None and mask is not None:
+        colors = [
+            "0.6" if m < 0.5 else ("tab:green" if y > 0.5 else "tab:red") for y, m in zip(labels, mask, strict=True)
+        ]
+    ax.bar(range(len(probs)), probs, color=colors)
+    ax.axhline(0.5, color="k", linewidth=0.5)
+    ax.set_xticks(range(len(probs)), net.behaviors, rotation=90, fontsize=6)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("predicted success")
+    ax.set_title(
+        f"behavior scores (green: succeeded, red: failed, grey: not tried); pick: {net.behaviors[int(probs.argmax())]}",
+        fontsize=8,
+    )
+    fig.suptitle(f"scene {item.get('scene', '?')}: {item.get('category', '?')} {item.get('object', '')}", fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def write_pictures(net: SelectorNet, config: TrainConfig, items: list[dict[str, Any]], out: Path) -> list[Path]:
+    """One PNG per scene item under ``out``."""
+    paths = []
+    for n, item in enumerate(items):
+        path = Path(out) / f"scene-{item.get('scene', n)}.png"
+        atomic_write_bytes(path, scene_picture(net, config, item, seed=n))
+        paths.append(path)
+    return paths

@@ -1,0 +1,193 @@
+"""Training the selector: resumable, checkpointed atomically, logged to TensorBoard.
+
+Every step draws its batch (scenes and views) from a generator seeded by ``(seed, step)``, so
+a run killed and resumed from ``checkpoint.pt`` continues exactly as an uninterrupted one.
+``best.pt`` keeps the weights of the best validation on held-out objects so far; running the
+same command again resumes, and a finished run only reports.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from vbes.config import ConfigError, to_dict
+from vbes.files import atomic_write_bytes
+from vbes.selector.checkpoint import (
+    check_library,
+    checkpoint_config,
+    first_difference,
+    init_from,
+    load_checkpoint,
+    save_checkpoint,
+)
+from vbes.selector.config import TrainConfig
+from vbes.selector.data import DataSplits, collate, set_epoch, to_batch
+from vbes.selector.model import SelectorNet, losses
+from vbes.selector.validate import headline, validate
+
+
+def _check_data(config: TrainConfig, data: DataSplits) -> None:
+    if len(data.train) == 0 or len(data.val) == 0:
+        raise ConfigError(f"data: expected training and held-out scenes, got {len(data.train)} and {len(data.val)}")
+    item = data.train[0]
+    if config.use_labels and ("labels" not in item or "label_mask" not in item):
+        raise ConfigError(
+            f"data: mode {config.mode!r} needs interaction labels; use --mode pretrain for unlabelled scenes"
+        )
+    if config.use_labels and len(item["labels"]) != len(data.behaviors):
+        raise ConfigError(f"data: scenes have {len(item['labels'])} labels for {len(data.behaviors)} behaviors")
+
+
+def _write_json(path: Path, value: Any) -> None:
+    atomic_write_bytes(path, json.dumps(value, indent=1).encode())
+
+
+class _Run:
+    """The state of one training run and what it does at each step."""
+
+    def __init__(self, config: TrainConfig, data: DataSplits, out: Path, init: Path | None):
+        self.config, self.data, self.out = config, data, out
+        self.ckpt_path = out / "checkpoint.pt"
+        self.device = config.torch_device()
+        torch.manual_seed(config.seed)
+        self.net = SelectorNet(config.model, data.behaviors)
+        self.step, self.elapsed, self.best, self.history = 0, 0.0, None, []
+        resume = load_checkpoint(self.ckpt_path) if self.ckpt_path.exists() else None
+        if resume is not None:
+            self._check_resume(resume)
+            self.net.load_state_dict(resume["model"])
+            self.step, self.elapsed = resume["step"], resume["elapsed_s"]
+            self.best, self.history = resume["best"], resume["history"]
+        elif init is not None:
+            added = init_from(self.net, init)
+            if added:
+                print(f"new keys for {len(added)} behaviors: {', '.join(added)}")
+        self.net.to(self.device)
+        self.optimizer = torch.optim.Adam(self.net.trainable(config.mode), lr=config.lr)
+        if resume is not None:
+            self.optimizer.load_state_dict(resume["optimizer"])
+        self.net.train()
+
+    def _check_resume(self, resume: dict[str, Any]) -> None:
+        check_library(resume, self.data.behaviors, self.data.library, self.ckpt_path)
+        old = checkpoint_config(resume, self.ckpt_path)
+        if old.mode != self.config.mode:
+            raise ConfigError(f"{self.ckpt_path}: written in mode {old.mode!r}; use another --out (or --init)")
+        if to_dict(old.model) != to_dict(self.config.model):
+            diff = first_difference(old.model, self.config.model)
+            raise ConfigError(f"{self.ckpt_path}: written by another config ({diff}); use another --out")
+
+    def train_step(self) -> dict[str, float]:
+        """One optimizer step on the batch of this step (drawn by a generator seeded by the step)."""
+        config, train = self.config, self.data.train
+        rng = np.random.default_rng([config.seed, self.step])
+        set_epoch(train, self.step * config.batch_size // len(train))
+        index = rng.choice(len(train), config.batch_size, replace=len(train) < config.batch_size)
+        items = collate([train[int(i)] for i in index])
+        batch = to_batch(items, config.input_views, config.target_views, rng).to(self.device)
+        terms = losses(self.net, self.net.forward_batch(batch, config.mode), batch, config.loss)
+        self.optimizer.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        self.optimizer.step()
+        self.step += 1
+        return {k: float(v.detach()) for k, v in terms.items()}
+
+    def validate(self, elapsed: float) -> dict[str, Any]:
+        """Validate, record, and keep best.pt when the headline figure improved."""
+        config = self.config
+        metrics = validate(self.net, self.data.val, config, config.val_scenes)
+        metrics.update(step=self.step, elapsed_s=round(elapsed, 1))
+        self.history.append(metrics)
+        score = headline(metrics, config.best_metric if config.use_labels else "loss")
+        if self.best is None or score > self.best["score"]:
+            self.best = {"score": score, "step": self.step, "metrics": metrics}
+            save_checkpoint(self.out / "best.pt", config, self.net, self.data.library, step=self.step, metrics=metrics)
+        _write_json(self.out / "history.json", self.history)
+        return metrics
+
+    def checkpoint(self) -> None:
+        save_checkpoint(
+            self.ckpt_path,
+            self.config,
+            self.net,
+            self.data.library,
+            optimizer=self.optimizer.state_dict(),
+            step=self.step,
+            elapsed_s=self.elapsed,
+            best=self.best,
+            history=self.history,
+        )
+
+
+def train_selector(
+    config: TrainConfig, data: DataSplits, out: Path, init: Path | None = None, progress: bool = True
+) -> dict[str, Any]:
+    """Train (or resume) into ``out``; returns the summary written to ``out/summary.json``."""
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    config.validate()
+    _check_data(config, data)
+    out = Path(out)
+    run = _Run(config, data, out, init)
+    start = run.step
+    writer = SummaryWriter(log_dir=str(out / "tb"), purge_step=start)
+    bar = tqdm(total=config.steps, initial=start, desc=f"train selector ({config.preset})", disable=not progress)
+    limit_s = None if config.time_limit_min is None else 60.0 * config.time_limit_min
+    running: dict[str, list[float]] = {}
+    stopped, train_s = "steps", 0.0
+    while run.step < config.steps:
+        if limit_s is not None and run.elapsed >= limit_s:
+            stopped = "time limit"
+            break
+        tick = time.perf_counter()
+        for k, v in run.train_step().items():
+            running.setdefault(k, []).append(v)
+        train_s += time.perf_counter() - tick
+        step, last = run.step, run.step == config.steps
+        if step % config.log_every == 0 or last:
+            means = {k: float(np.mean(v)) for k, v in running.items()}
+            for k, v in means.items():
+                writer.add_scalar(f"train/{k}", v, step)
+            writer.add_scalar("train/samples_per_s", config.batch_size * (step - start) / max(train_s, 1e-9), step)
+            bar.set_postfix(loss=f"{means['total']:.3f}")
+            running = {}
+        bar.update()
+        if step % config.val_every == 0 or last:
+            metrics = run.validate(run.elapsed + time.perf_counter() - tick)
+            for k, v in metrics.items():
+                if isinstance(v, float):
+                    writer.add_scalar(f"val/{k}", v, step)
+        run.elapsed += time.perf_counter() - tick
+        if step % config.checkpoint_every == 0 or last:
+            run.checkpoint()
+    bar.close()
+    writer.close()
+    if stopped == "time limit" and run.step > start:
+        run.checkpoint()
+    trained = run.step - start
+    summary = {
+        "preset": config.preset,
+        "mode": config.mode,
+        "library": data.library,
+        "behaviors": len(data.behaviors),
+        "train_scenes": len(data.train),
+        "val_scenes": len(data.val),
+        "parameters": sum(p.numel() for p in run.net.parameters()),
+        "key_length": config.model.key_length,
+        "steps": run.step,
+        "stopped_by": stopped,
+        "elapsed_s": round(run.elapsed, 1),
+        "samples_per_s": round(config.batch_size * trained / max(train_s, 1e-9), 2) if trained else None,
+        "best": run.best,
+        "last": run.history[-1] if run.history else None,
+    }
+    _write_json(out / "summary.json", summary)
+    _write_json(out / "config.json", to_dict(config))
+    return summary

@@ -1,0 +1,132 @@
+"""Validation of a selector on held-out scenes: every figure the selector issue asks for.
+
+Views are drawn with a fixed seed per scene, so validations at different steps see the same
+inputs. Where a scene has enough views, a second, disjoint draw measures view invariance
+(does the same scene seen from other cameras get the same choice?).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from vbes.perception.detector import Boxes, box_from_depth, box_iou, decode
+from vbes.perception.heads import occupancy_iou
+from vbes.selector.config import TrainConfig
+from vbes.selector.data import SceneBatch, SceneSource, collate, to_batch, view_batch
+from vbes.selector.metrics import average_precision, roc_auc, selection
+from vbes.selector.model import SelectorNet, losses
+
+DETECTION_IOU = 0.25
+
+
+def _other_views(collated: dict[str, Any], batch: SceneBatch, count: int, rng: np.random.Generator):
+    """``count`` views per scene that the batch's inputs do not use, or None if too few."""
+    views = view_batch(collated["rgb"], collated["depth"], collated["intrinsics"], collated["world_T_cam"])
+    s = views.depth.shape[1]
+    if s < 2 * count:
+        return None
+    used = batch.inputs.world_T_cam
+    rows = []
+    for b in range(views.depth.shape[0]):
+        free = [i for i in range(s) if not any(torch.equal(views.world_T_cam[b, i], u) for u in used[b])]
+        rows.append(rng.permutation(free)[:count])
+    return views.select(torch.as_tensor(np.stack(rows)))
+
+
+def _table_z(net: SelectorNet) -> float:
+    return float(net.config.table_top_center[2])
+
+
+def _iou_with(found: Boxes, center: Tensor, half: Tensor) -> Tensor:
+    """3D IoU of each found box with one true box ``center, half [3]``."""
+    return box_iou(torch.as_tensor(found.center), torch.as_tensor(found.half_extents), center[None], half[None])[:, 0]
+
+
+def _boxes(net: SelectorNet, out: Any, batch: SceneBatch, sums: dict, detections: dict) -> tuple[Tensor, Tensor]:
+    """IoU figures of the detector's best box and of the classical box from the input views;
+    their centres ``[B, 3]`` (the true centre where depth finds nothing)."""
+    boxes = decode(out.detector, out.scene.grid, net.config.detector)
+    inp = batch.inputs
+    depth_center = []
+    for b, found in enumerate(boxes):
+        center, half = batch.box_center[b], batch.box_half_extents[b]
+        iou = _iou_with(found, center, half)
+        sums["detector_iou"].append(float(iou[0]))
+        hit = (iou >= DETECTION_IOU).cpu().numpy()
+        detections["hits"] += list(hit & (np.cumsum(hit) == 1))
+        detections["scores"] += list(found.score)
+        classic = box_from_depth(inp.depth[b], inp.K[b], inp.world_T_cam[b], net.grnn.memory, _table_z(net))
+        sums["depth_box_iou"].append(0.0 if classic is None else float(_iou_with(classic, center, half)[0]))
+        depth_center.append(center.cpu().numpy() if classic is None else classic.center[0])
+    as_tensor = lambda a: torch.as_tensor(np.stack(a), dtype=torch.float32, device=inp.depth.device)  # noqa: E731
+    return as_tensor([b.center[0] for b in boxes]), as_tensor(depth_center)
+
+
+@torch.no_grad()
+def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: int | None = None) -> dict[str, Any]:
+    """Loss terms, ROC-AUC, selection success (GT, detected and depth boxes) against oracle /
+    best single / random, detector IoU and AP@0.25, occupancy IoU, view L2, view invariance."""
+    was_training = net.training
+    device = next(net.parameters()).device
+    net.eval()
+    n = len(data) if limit is None else min(limit, len(data))
+    step = max(config.batch_size, 4)
+    sums: dict[str, list[float]] = defaultdict(list)
+    probs: dict[str, list[np.ndarray]] = defaultdict(list)
+    labels, masks, same = [], [], []
+    detections: dict[str, list] = {"scores": [], "hits": []}
+    for start in range(0, n, step):
+        collated = collate([data[i] for i in range(start, min(n, start + step))])
+        rng = np.random.default_rng([config.seed, 7, start])
+        batch = to_batch(collated, config.input_views, config.target_views, rng, config.use_labels).to(device)
+        out = net.forward_batch(batch, "joint")
+        for k, v in losses(net, out, batch, config.loss).items():
+            sums[f"loss/{k}"].append(float(v))
+        sums["occupancy_iou"] += occupancy_iou(out.occupancy, out.occupied, out.free).tolist()
+        above = out.scene.grid.centers()[..., 2] > _table_z(net) + out.scene.grid.voxel_size[2]
+        sums["occupancy_iou_above_table"] += occupancy_iou(out.occupancy, out.occupied, out.free, above).tolist()
+        if out.view is not None:
+            sums["view_l2"] += ((out.view - out.view_target) ** 2).flatten(1).mean(1).tolist()
+        gt_c = batch.box_center
+        det_center, depth_center = _boxes(net, out, batch, sums, detections)
+        scene = out.scene
+        probs["gt"].append(torch.sigmoid(out.logits).cpu().numpy())
+        probs["detected"].append(torch.sigmoid(net.score(scene, det_center)).cpu().numpy())
+        probs["depth_box"].append(torch.sigmoid(net.score(scene, depth_center)).cpu().numpy())
+        other = _other_views(collated, batch, config.input_views, rng)
+        if other is not None:
+            again = net.score(net.encode(other), gt_c)
+            same += (again.argmax(1) == out.logits.argmax(1)).tolist()
+        if batch.labels is not None and batch.label_mask is not None:
+            labels.append(batch.labels.cpu().numpy())
+            masks.append(batch.label_mask.cpu().numpy())
+    net.train(was_training)
+    result: dict[str, Any] = {"scenes": n, **{k: float(np.mean(v)) for k, v in sums.items()}}
+    result["detector_ap25"] = average_precision(np.array(detections["scores"]), np.array(detections["hits"]), n)
+    result["view_invariance"] = float(np.mean(same)) if same else None
+    if labels:
+        y, m = np.concatenate(labels), np.concatenate(masks)
+        p = np.concatenate(probs["gt"])
+        result["auc"] = roc_auc(p[m > 0.5], y[m > 0.5])
+        sel = selection(p, y, m, net.behaviors)
+        result["selection_scenes"] = sel.pop("scenes")
+        result.update(sel)
+        for source in ("detected", "depth_box"):
+            alt = selection(np.concatenate(probs[source]), y, m, net.behaviors)
+            result[f"selection_{source}"] = alt.get("selection")
+    return result
+
+
+def headline(metrics: dict[str, Any], metric: str) -> list[float]:
+    """What ranks checkpoints (compared as a list, higher is better): the chosen figure where it
+    is defined, then the AUC (it breaks the many ties of selection success on few scenes), then
+    minus the validation loss."""
+    keys = [] if metric == "loss" else list(dict.fromkeys((metric, "auc")))
+    values = [metrics.get(k) for k in keys]
+    return [-math.inf if v is None else float(v) for v in values] + [-float(metrics["loss/total"])]

@@ -1,0 +1,377 @@
+"""The selector on simulator scenes: keys, losses, gradients, training (the tiny preset), resuming,
+checkpoints of another library, bad input, inference, metrics and the commands."""
+
+import argparse
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from vbes.config import ConfigError
+from vbes.perception.detector import box_iou
+from vbes.selector.checkpoint import init_from, load_net, save_checkpoint
+from vbes.selector.cli import add_bench, add_commands
+from vbes.selector.config import preset
+from vbes.selector.data import DataSplits, ViewBatch, collate, split_by_object, to_batch
+from vbes.selector.inference import Selector
+from vbes.selector.metrics import average_precision, roc_auc, selection
+from vbes.selector.model import SelectorNet, afford_loss, losses
+from vbes.selector.simdata import SimSceneConfig, sim_splits
+from vbes.selector.train import train_selector
+from vbes.sim.render import View
+
+torch.set_num_threads(1)
+
+CAMERAS = (0, 4, 8, 12, 16, 20, 24, 28)
+
+
+@pytest.fixture(scope="module")
+def scenes() -> DataSplits:
+    return sim_splits(SimSceneConfig(train_scenes=6, val_scenes=3, camera_ids=CAMERAS))
+
+
+def tiny(**changes):
+    return replace(preset("tiny"), **changes)
+
+
+def batch_of(data, config, seed=0, index=(0, 1)):
+    rng = np.random.default_rng(seed)
+    return to_batch(collate([data.train[i] for i in index]), config.input_views, config.target_views, rng)
+
+
+def test_sim_scenes_follow_the_data_contract(scenes):
+    item = scenes.train[0]
+    s = len(CAMERAS)
+    assert item["rgb"].shape == (s, 128, 128, 3) and item["rgb"].dtype == np.uint8
+    assert item["depth"].shape == (s, 128, 128) and item["depth"].dtype == np.float32
+    assert item["intrinsics"].shape == (s, 3, 3) and item["world_T_cam"].shape == (s, 4, 4)
+    assert item["labels"].shape == item["label_mask"].shape == (len(scenes.behaviors),)
+    assert {it["object"] for it in scenes.train.items}.isdisjoint({it["object"] for it in scenes.val.items})
+    labels = np.stack([it["labels"] for it in scenes.train.items + scenes.val.items])
+    assert 0.1 < labels.mean() < 0.9
+
+
+def test_keys_extension_keeps_every_existing_score(scenes, tmp_path):
+    config = tiny()
+    torch.manual_seed(0)
+    net = SelectorNet(config.model, scenes.behaviors[:5])
+    batch = batch_of(scenes, config)
+    with torch.no_grad():
+        scene = net.encode(batch.inputs)
+        before = net.score(scene, batch.box_center)
+        net.keys.add(["new-a", "new-b"])
+        after = net.score(scene, batch.box_center)
+    assert after.shape == (2, 7) and net.behaviors[-2:] == ["new-a", "new-b"]
+    torch.testing.assert_close(after[:, :5], before, rtol=0, atol=0)
+    with pytest.raises(ConfigError, match="appears twice"):
+        net.keys.add(["new-a"])
+    # through a checkpoint: a library with a behavior inserted in the middle keeps the old keys by name
+    net.keys.reorder(scenes.behaviors[:5] + ["new-a", "new-b"])
+    save_checkpoint(tmp_path / "old.pt", config, net, "old")
+    grown = ["new-c", *scenes.behaviors[:3], "new-d", *scenes.behaviors[3:5], "new-a", "new-b"]
+    bigger = SelectorNet(config.model, grown)
+    assert init_from(bigger, tmp_path / "old.pt") == ["new-c", "new-d"]
+    with torch.no_grad():
+        scores = bigger.score(bigger.encode(batch.inputs), batch.box_center)
+    old = dict(zip(net.behaviors, after.T, strict=True))
+    for j, name in enumerate(grown):
+        if name in old:
+            torch.testing.assert_close(scores[:, j], old[name], rtol=1e-5, atol=1e-5)
+    smaller = SelectorNet(config.model, scenes.behaviors[:4])
+    with pytest.raises(ConfigError, match="keys are only added"):
+        init_from(smaller, tmp_path / "old.pt")
+
+
+def test_views_are_drawn_with_a_held_out_query_and_every_scene_is_cropped_at_its_own_box(scenes):
+    from vbes.selector.data import choose_views
+
+    inputs, query, targets = choose_views(8, 5, 3, 6, np.random.default_rng(0))
+    assert inputs.shape == (5, 3) and query.shape == (5, 1) and targets.shape == (5, 6)
+    for b in range(5):
+        assert query[b, 0] not in inputs[b] and set(inputs[b].tolist()) | {int(query[b, 0])} <= set(targets[b].tolist())
+    assert choose_views(3, 2, 3, 8, np.random.default_rng(0))[1] is None  # no view to spare
+    config = tiny()
+    net = SelectorNet(config.model, scenes.behaviors)
+    batch = batch_of(scenes, config)
+    assert not torch.equal(batch.box_center[0], batch.box_center[1])
+    with torch.no_grad():
+        scene = net.encode(batch.inputs)
+        both, scores = net.object_features(scene, batch.box_center), net.score(scene, batch.box_center)
+        for b in range(2):
+            alone = net.encode(ViewBatch(*(t[b : b + 1] for t in vars(batch.inputs).values())))
+            center = batch.box_center[b : b + 1]
+            torch.testing.assert_close(net.object_features(alone, center)[0], both[b])
+            torch.testing.assert_close(net.score(alone, center)[0], scores[b])
+
+
+def test_afford_loss_is_bce_over_the_tried_behaviors_only():
+    logits = torch.tensor([[2.0, -1.0, 0.3], [0.0, 4.0, -2.0]])
+    labels = torch.tensor([[1.0, 0.0, 1.0], [0.0, 1.0, 1.0]])
+    mask = torch.tensor([[1.0, 1.0, 0.0], [1.0, 0.0, 1.0]])
+    p = 1 / (1 + np.exp(-logits.numpy()))
+    bce = -(labels.numpy() * np.log(p) + (1 - labels.numpy()) * np.log(1 - p))
+    expected = (bce * mask.numpy()).sum() / mask.sum().item()
+    assert float(afford_loss(logits, labels, mask)) == pytest.approx(expected, rel=1e-6)
+    flipped = labels.clone()
+    flipped[0, 2] = 0.0  # an untried behavior's label does not matter
+    assert float(afford_loss(logits, flipped, mask)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_the_selector_loss_alone_trains_the_3d_network(scenes):
+    config = tiny()
+    net = SelectorNet(config.model, scenes.behaviors)
+    batch = batch_of(scenes, config)
+    out = net.forward_batch(batch, "joint")
+    afford = losses(net, out, batch, replace(config.loss, occupancy=0, view=0, detector=0))["afford"]
+    afford.backward()
+    first_conv = net.grnn.encoder.down[0][0].weight
+    assert first_conv.grad is not None and first_conv.grad.abs().sum() > 0
+    assert net.keys.keys.grad.abs().sum() > 0
+    assert net.view.decoder[0].weight.grad is None  # untouched by the afford term
+    # keys mode freezes the features: no gradient reaches the network
+    net.zero_grad(set_to_none=True)
+    out = net.forward_batch(batch, "keys")
+    losses(net, out, batch, config.loss)["total"].backward()
+    assert first_conv.grad is None and net.keys.keys.grad.abs().sum() > 0
+
+
+def test_tiny_preset_trains_and_the_loss_drops(scenes, tmp_path):
+    config = tiny(steps=40, val_every=20, checkpoint_every=20)
+    fixed = batch_of(scenes, config, seed=99, index=(2, 3))
+
+    def loss_of(net):
+        with torch.no_grad():
+            return float(losses(net, net.forward_batch(fixed), fixed, config.loss)["total"])
+
+    summary = train_selector(config, scenes, tmp_path / "run", progress=False)
+    torch.manual_seed(config.seed)
+    net0 = SelectorNet(config.model, scenes.behaviors)  # the run's initial weights (seeded the same)
+    trained, _, _ = load_net(tmp_path / "run" / "checkpoint.pt")
+    assert loss_of(trained) < 0.8 * loss_of(net0)
+    assert summary["steps"] == 40 and summary["samples_per_s"] > 0
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert [h["step"] for h in history] == [20, 40]
+    last = history[-1]
+    for key in ("auc", "selection", "oracle", "best_single", "random", "occupancy_iou", "view_l2", "detector_iou"):
+        assert key in last
+    assert last["oracle"] >= last["selection"] and last["oracle"] >= last["best_single"] >= last["random"]
+    assert (tmp_path / "run" / "best.pt").is_file() and list((tmp_path / "run" / "tb").iterdir())
+
+
+def test_a_resumed_run_equals_an_uninterrupted_one(scenes, tmp_path):
+    config = tiny(steps=8, val_every=4, checkpoint_every=4)
+    train_selector(replace(config, steps=4), scenes, tmp_path / "a", progress=False)
+    resumed = train_selector(config, scenes, tmp_path / "a", progress=False)
+    train_selector(config, scenes, tmp_path / "b", progress=False)
+    a, _, pa = load_net(tmp_path / "a" / "checkpoint.pt")
+    b, _, pb = load_net(tmp_path / "b" / "checkpoint.pt")
+    assert resumed["steps"] == 8 and pa["step"] == pb["step"] == 8
+    for (name, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
+        torch.testing.assert_close(x, y, rtol=1e-5, atol=1e-6, msg=name)
+    # a finished run only reports; a run with another model config is refused
+    assert train_selector(config, scenes, tmp_path / "a", progress=False)["steps"] == 8
+    other = tiny(steps=8)
+    other.model.crop_cells = 2
+    with pytest.raises(ConfigError, match="crop_cells"):
+        train_selector(other, scenes, tmp_path / "a", progress=False)
+
+
+def test_pretraining_needs_no_labels_and_leaves_the_keys_alone(scenes, tmp_path):
+    from vbes.selector.simdata import SimScenes
+
+    def unlabelled(source):
+        return SimScenes([{k: v for k, v in it.items() if k not in ("labels", "label_mask")} for it in source.items])
+
+    data = DataSplits(unlabelled(scenes.train), unlabelled(scenes.val), scenes.behaviors, scenes.library)
+    with pytest.raises(ConfigError, match="needs interaction labels"):
+        train_selector(tiny(steps=2), data, tmp_path / "joint", progress=False)
+    summary = train_selector(tiny(steps=3, mode="pretrain", val_every=3), data, tmp_path / "pre", progress=False)
+    assert summary["best"]["score"] == [-summary["last"]["loss/total"]] and "auc" not in summary["last"]
+    torch.manual_seed(0)
+    fresh = SelectorNet(tiny().model, scenes.behaviors)
+    trained, _, _ = load_net(tmp_path / "pre" / "checkpoint.pt")
+    torch.testing.assert_close(trained.keys.keys, fresh.keys.keys, rtol=0, atol=0)
+    assert not torch.equal(trained.grnn.encoder.out.weight, fresh.grnn.encoder.out.weight)
+
+
+def test_a_checkpoint_of_another_library_is_refused(scenes, tmp_path):
+    config = tiny()
+    net = SelectorNet(config.model, scenes.behaviors)
+    save_checkpoint(tmp_path / "ck.pt", config, net, scenes.library)
+    for library in (["a", "b"], scenes.behaviors[::-1], "push-scripted"):
+        with pytest.raises(ConfigError) as err:
+            Selector.load(tmp_path / "ck.pt", library=library)
+        assert "\n" not in str(err.value) and "ck.pt" in str(err.value) and "library" in str(err.value)
+    assert Selector.load(tmp_path / "ck.pt", library="grasp-30").behaviors == scenes.behaviors
+    other = DataSplits(scenes.train, scenes.val, [f"other-{i}" for i in range(len(scenes.behaviors))], "others")
+    save_checkpoint(tmp_path / "run" / "checkpoint.pt", config, net, scenes.library, step=0)
+    with pytest.raises(ConfigError, match="checkpoint of library 'grasp-30'"):
+        train_selector(config, other, tmp_path / "run", progress=False)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ConfigError, match=r"junk\.pt: not a readable checkpoint"):
+        Selector.load(tmp_path / "junk.pt")
+
+
+VIEW_KEYS = ("rgb", "depth", "intrinsics", "world_T_cam")
+
+
+def views_of(item, count=3):
+    return [View(f"v{i}", *(item[k][i] for k in VIEW_KEYS)) for i in range(count)]
+
+
+def test_bad_views_are_refused_with_one_line(scenes):
+    selector = Selector(SelectorNet(tiny().model, scenes.behaviors), tiny(), scenes.library)
+    item = scenes.val[0]
+    views = views_of(item)
+    small = View("s", views[1].rgb[::2, ::2], views[1].depth[::2, ::2], views[1].K, views[1].world_T_cam)
+    nan = replace(views[0], depth=np.where(np.arange(128)[:, None] < 3, np.nan, views[0].depth))
+    scaled = views[2].world_T_cam.copy()
+    scaled[:3, :3] *= 1.05
+    cases = {
+        "views[1]: expected a 128 x 128 view": [views[0], small, views[2]],
+        "views[0].depth: expected finite depth, got 384 NaN/inf pixels": [nan, views[1], views[2]],
+        "views[2].world_T_cam: expected a rigid transform": [*views[:2], replace(views[2], world_T_cam=scaled)],
+    }
+    for message, given in cases.items():
+        with pytest.raises(ConfigError) as err:
+            selector.predict(given)
+        assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_predict_ranks_every_behavior_from_any_box_source(scenes):
+    config = tiny()
+    torch.manual_seed(0)
+    selector = Selector(SelectorNet(config.model, scenes.behaviors), config, scenes.library)
+    item = scenes.val[0]
+    given = selector.predict(views_of(item), box=(item["box_center"], item["box_half_extents"]))
+    probs = [p for _, p in given.ranking]
+    assert given.box_source == "given" and sorted(n for n, _ in given.ranking) == sorted(scenes.behaviors)
+    assert probs == sorted(probs, reverse=True) and all(0 < p < 1 for p in probs)
+    assert given.best == given.ranking[0][0] and given.latency_ms > 0
+    detected = selector.predict(views_of(item))
+    assert detected.box_source == "detector" and detected.detections is not None
+    depth = selector.predict({k: item[k][:3] for k in VIEW_KEYS}, box_source="depth")
+    assert depth.box_source == "depth"
+    iou = box_iou(
+        torch.as_tensor(depth.box_center[None]),
+        torch.as_tensor(depth.box_half_extents[None]),
+        torch.as_tensor(item["box_center"][None]),
+        torch.as_tensor(item["box_half_extents"][None]),
+    )
+    assert float(iou) > 0.5
+
+
+def test_roc_auc_and_selection_against_brute_force():
+    rng = np.random.default_rng(0)
+    scores, labels = rng.normal(size=60).round(1), rng.random(60) < 0.4
+    pairs = [(1.0 if p > n else 0.5 if p == n else 0.0) for p in scores[labels] for n in scores[~labels]]
+    assert roc_auc(scores, labels) == pytest.approx(np.mean(pairs))
+    assert roc_auc(scores, np.ones(60)) is None
+    probs = np.array([[0.9, 0.1, 0.2], [0.2, 0.8, 0.1], [0.5, 0.4, 0.3], [0.1, 0.2, 0.9]])
+    labels = np.array([[1, 0, 0], [0, 0, 1], [1, 1, 0], [1, 1, 1]])
+    mask = np.array([[1, 1, 1], [1, 1, 1], [1, 1, 1], [1, 0, 1]])  # the last scene is not complete
+    sel = selection(probs, labels, mask, ["a", "b", "c"])
+    assert sel["scenes"] == 3 and sel["selection"] == pytest.approx(2 / 3) and sel["oracle"] == 1.0
+    assert sel["best_single"] == pytest.approx(2 / 3) and sel["best_single_name"] == "a"
+    assert sel["random"] == pytest.approx(4 / 9)
+    # AP: hits ranked 1st and 3rd of 3 detections over 2 objects -> 1/2 * 1 + 1/2 * 2/3
+    assert average_precision(np.array([0.9, 0.8, 0.7]), np.array([1, 0, 1]), 2) == pytest.approx(0.5 + 1 / 3)
+
+
+def test_split_by_object_holds_out_whole_objects():
+    objects = ["a", "b", "a", "c", "d", "b", "e", "e"]
+    train, val = split_by_object(objects, 0.4, seed=1)
+    assert sorted(train + val) == list(range(8)) and val
+    assert {objects[i] for i in train}.isdisjoint({objects[i] for i in val})
+    with pytest.raises(ConfigError, match="one object"):
+        split_by_object(["a", "a"], 0.5, 0)
+
+
+def run_cli(argv):
+    parser = argparse.ArgumentParser(prog="vbes")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_commands(sub)
+    bench = sub.add_parser("bench")
+    add_bench(bench.add_subparsers(dest="bench", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def test_commands_train_predict_picture_and_bench(scenes, tmp_path, capsys):
+    out = tmp_path / "run"
+    train = ["train", "selector", "--data", "sim:grasp-tiny:4", "--preset", "tiny", "--steps", "4", "--out", str(out)]
+    assert run_cli([*train, "--no-progress"]) == 0
+    assert "selector tiny: 4 steps" in capsys.readouterr().out
+    ckpt = str(out / "best.pt")
+    keys = (*VIEW_KEYS, "box_center", "box_half_extents", "labels", "label_mask")
+    np.savez(tmp_path / "scene.npz", **{k: scenes.val[0][k] for k in keys})
+    scene = ["--views", str(tmp_path / "scene.npz")]
+    assert run_cli(["selector", "predict", ckpt, *scene, "--box", "depth", "--top", "3", "--library", "grasp-30"]) == 0
+    printed = capsys.readouterr().out
+    assert "box (depth)" in printed and "latency" in printed and "stored: " in printed
+    assert len(printed.splitlines()) == 5
+    with pytest.raises(ConfigError, match="not of 'push-scripted'"):
+        run_cli(["selector", "predict", ckpt, *scene, "--library", "push-scripted"])
+    assert run_cli(["selector", "pictures", ckpt, *scene, "--out", str(tmp_path / "pics")]) == 0
+    (png,) = (tmp_path / "pics").iterdir()
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert run_cli(["bench", "selector", "--preset", "tiny", "--steps", "1", "--rounds", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "baseline" in printed and "samples/s" in printed and "of the matmul rate" in printed
+    with pytest.raises(ConfigError, match="sim:CATALOGUE"):
+        run_cli(["train", "selector", "--data", str(tmp_path / "none"), "--preset", "tiny", "--out", str(out)])
+
+
+def test_presets_have_the_documented_shapes():
+    paper = preset("paper")
+    assert paper.model.grid.shape == (64, 64, 64) and paper.model.grid.extent == (1.0, 1.0, 1.0)
+    assert paper.input_views == 5 and paper.model.key_length == 16**3 * 64 and paper.model.crop_size == 0.32
+    assert paper.model.view.planes == 32 and paper.model.view.size == (64, 64) and paper.steps == 40_000
+    assert paper.device == "cuda"
+    for name in ("tiny", "small", "paper"):
+        p = replace(preset(name), device="cpu")
+        p.validate()
+        assert math.prod(p.model.grid.shape) > 0
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="not available on this machine"):
+            paper.validate()
+    with pytest.raises(ConfigError, match="device: expected cpu or cuda"):
+        replace(paper, device="tpu:x").validate()
+    with pytest.raises(ConfigError, match="preset"):
+        preset("huge")
+
+
+def test_lifted_simulator_views_agree_with_the_simulator(scenes):
+    """Conventions end to end against MuJoCo's renderer: the occupancy lifted from the rendered
+    views lies in the simulator's object box, and the occupied grid projected into another rig
+    camera covers the object's pixels there (found with vbes.geometry from that camera's depth)."""
+    from vbes import geometry
+    from vbes.perception import geometry as tg
+
+    model = tiny().model
+    grid = replace(model.grid, shape=(16, 32, 32)).voxel_grid(model.table_top_center)
+    table_z = model.table_top_center[2]
+    centres = grid.centers()
+    above = centres[..., 2] > table_z + 0.015
+    cell = np.array(grid.voxel_size)
+    ious = []
+    for item in scenes.train.items:
+        d, k, pose = (torch.as_tensor(item[key][None, 1:]) for key in ("depth", "intrinsics", "world_T_cam"))
+        occupied, _ = tg.occupancy_target(d, k, pose, grid)
+        lo, hi = item["box_center"] - item["box_half_extents"], item["box_center"] + item["box_half_extents"]
+        in_box = torch.as_tensor(np.all((centres.numpy() > lo - cell) & (centres.numpy() < hi + cell), axis=-1))
+        obj = occupied[0, 0].bool() & above
+        assert obj.sum() > 5 and (obj & in_box).sum() / obj.sum() > 0.95
+        # the silhouette of those cells seen from held-out view 0, against the object's pixels there
+        k0, pose0 = (torch.as_tensor(item[key][None, 0]) for key in ("intrinsics", "world_T_cam"))
+        image = tg.project_grid(obj.float()[None, None], grid, k0, pose0, (128, 128), (32, 32), 64)
+        silhouette = image[0, 0].amax(0) > 0.25
+        pts = geometry.unproject_depth(item["depth"][0], item["intrinsics"][0], item["world_T_cam"][0])
+        is_obj = (pts[:, 2] > table_z + 0.015) & np.all((pts > np.array(grid.lo)) & (pts < np.array(grid.hi)), axis=1)
+        truth = torch.as_tensor(is_obj.reshape(1, 1, 128, 128).astype(np.float32))
+        truth = torch.nn.functional.interpolate(truth, size=(32, 32), mode="area")[0, 0] > 0.25
+        ious.append(float((silhouette & truth).sum() / (silhouette | truth).sum()))
+    assert min(ious) > 0.4 and np.mean(ious) > 0.55
