@@ -377,3 +377,27 @@ def test_grasp_collection_with_the_default_rig(files, tmp_path):
         u, v, z = geometry.project(K, T, item["box_center"][None])[0]
         assert z > 0 and 0 <= u < 128 and 0 <= v < 128  # the box is in every view
     assert item["box_center"][2] > 0.4 and np.all(item["box_half_extents"] > 0)
+
+
+def test_selector_validates_on_a_second_store_of_the_same_library_only(tmp_path, files, ref):
+    from vbes.selector.data import open_data
+
+    other = tmp_path / "other"
+    collect(_config_with(files["push2"]), other, workers=1, progress=False)
+    splits = open_data(str(ref), views=2, val_spec=str(ref))
+    assert len(splits.train) == len(splits.val) == 12 and splits.behaviors == SceneDataset(ref).behaviors
+    with pytest.raises(ConfigError, match=r"--val-data .*other: library 'push-2' \(2 behaviors\) differs"):
+        open_data(str(ref), views=2, val_spec=str(other))
+    with pytest.raises(ConfigError, match=r"--val-data .*nowhere: no such scene store"):
+        open_data(str(ref), views=2, val_spec=str(tmp_path / "nowhere"))
+
+
+def _config_with(library: Path) -> CollectConfig:
+    return CollectConfig(
+        catalogue="push-tiny",
+        library=str(library),
+        split="all",
+        behaviors_per_scene=1,
+        max_configurations=1,
+        env=SMALL_RIG,
+    )
