@@ -25,9 +25,10 @@ import zarr
 from vbes.behaviors.base import LibrarySpec
 from vbes.behaviors.evaluate import library_spec
 from vbes.bench.collect import same_results
+from vbes.cli import main
 from vbes.config import ConfigError
 from vbes.data import CollectConfig, SceneDataset, SceneStore, collate
-from vbes.data.cli import add_bench, add_commands, main
+from vbes.data.cli import add_bench, add_commands
 from vbes.data.collect import collect
 from vbes.data.inspect import format_info, info, show
 from vbes.data.plan import resolve
@@ -129,7 +130,7 @@ def test_sigkill_at_random_points_then_resume_loses_and_duplicates_nothing(ref, 
     cmd = [
         sys.executable,
         "-m",
-        "vbes.data.cli",
+        "vbes",
         "collect",
         "--catalogue",
         "push-tiny",

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 from vbes.config import ConfigError, read_json
 
@@ -164,26 +163,3 @@ def add_bench(bench_sub: argparse._SubParsersAction) -> None:
     b.add_argument("--behaviors-per-scene", type=int, default=3, help="behaviors per scene (default: 3)")
     b.add_argument("--no-ray", action="store_true", help="skip the Ray measurement")
     b.set_defaults(func=_cmd_bench_collect)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """A parser with only this module's commands (``python -m vbes.data.cli``)."""
-    parser = argparse.ArgumentParser(prog="vbes", description="vbes interaction-label data commands")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    add_commands(sub)
-    bench = sub.add_parser("bench", help="benchmarks")
-    add_bench(bench.add_subparsers(dest="bench", required=True, metavar="BENCH"))
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args))
-    except ConfigError as err:
-        print(f"vbes: error: {err}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
