@@ -212,6 +212,20 @@ def test_zoo_add_records_success_and_retrain_refuses_unknown_or_existing(tiny_ru
     env = gym.make(ENV_IDS["push"])
     assert run_episode(env, policy, seed=0, options={"object": 0}).steps == 50  # zoo: paths resolve
     env.close()
+    # the same success read from a library evaluation in which the run is a column
+    from vbes.behaviors.base import LibrarySpec
+    from vbes.behaviors.evaluate import evaluate_library, write_results
+
+    lib = LibrarySpec(
+        "one", "push", [BehaviorSpec("tiny", "sb3-policy", {"checkpoint": f"{config.out}/tiny/policy.zip"})]
+    )
+    paths = write_results(evaluate_library(lib, "push-tiny", seeds=1, workers=1, progress=False), tmp_path / "ev", "t")
+    again = zoo.add(Path(config.out) / "tiny", name="tiny-again", evaluation=paths["csv"])
+    assert json.loads((again / "card.json").read_text())["success_on_training_configurations"] == success
+    with pytest.raises(ConfigError, match="has no column 'tiny'"):
+        bad = tmp_path / "bad.csv"
+        bad.write_text("configuration,category,pose,seed,other\n0,can,upright,0,1\n")
+        zoo.success_from_evaluation(bad, Path(config.out) / "tiny")
     with pytest.raises(ConfigError, match="no entry 'nope'"):
         zoo.retrain("nope", str(tmp_path / "retrain"))
     with pytest.raises(ConfigError, match="already there"):

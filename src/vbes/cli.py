@@ -501,6 +501,12 @@ def build_parser() -> argparse.ArgumentParser:
     za.add_argument("--name", default=None, help="entry name (default: the run's name)")
     za.add_argument("--seeds", type=int, default=3, help="episodes per training configuration measured (default 3)")
     za.add_argument("--workers", type=int, default=2, help="evaluation processes (default 2)")
+    za.add_argument(
+        "--evaluation",
+        default=None,
+        help="read the success from this success.csv (vbes library evaluate of the training split, the run "
+        "a column of it) instead of measuring again",
+    )
     za.set_defaults(func=_cmd_zoo_add)
     zr = zoo_sub.add_parser("retrain", help="train an entry's recorded config from scratch")
     zr.add_argument("name", help="zoo entry")
@@ -527,7 +533,8 @@ def _cmd_zoo_list(args: argparse.Namespace) -> int:
 def _cmd_zoo_add(args: argparse.Namespace) -> int:
     from vbes.behaviors import zoo
 
-    dest = zoo.add(Path(args.run), args.name, seeds=args.seeds, workers=args.workers)
+    evaluation = Path(args.evaluation) if args.evaluation else None
+    dest = zoo.add(Path(args.run), args.name, seeds=args.seeds, workers=args.workers, evaluation=evaluation)
     print(f"added: {dest}")
     return 0
 

@@ -11,6 +11,7 @@ trains the same config from scratch. Library specs refer to zoo policies as
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import shutil
@@ -64,13 +65,43 @@ def measure_success(run_dir: Path, seeds: int, workers: int = 2) -> tuple[Rate, 
     return Rate(int(wins), len(result.rows)), to_dict(config)
 
 
-def add(run_dir: Path, name: str | None = None, seeds: int = 3, workers: int = 2, task: str = "push") -> Path:
-    """Copy a finished training run into the zoo with its card; returns the entry folder."""
+def success_from_evaluation(success_csv: Path, run_dir: Path) -> tuple[Rate, dict[str, Any], int]:
+    """The run's success on its own training configurations, read from a ``vbes library
+    evaluate`` success.csv of the training split in which it is a column."""
+    import csv
+
+    from vbes.behaviors.push_training import PushTrainConfig, in_subset
+
+    config = from_dict(PushTrainConfig, read_json(run_dir / "config.json"), str(run_dir / "config.json"))
+    if not Path(success_csv).is_file():
+        raise ConfigError(f"{success_csv}: no such evaluation (a success.csv of vbes library evaluate)")
+    rows = list(csv.DictReader(io.StringIO(Path(success_csv).read_text())))
+    if not rows or config.name not in rows[0]:
+        raise ConfigError(f"{success_csv}: has no column {config.name!r} (the run's name)")
+    mine = [r for r in rows if in_subset(config, r["category"], r["pose"])]
+    seeds = len({int(r["seed"]) // 100_000 for r in mine})
+    return Rate(sum(int(r[config.name]) for r in mine), len(mine)), to_dict(config), seeds
+
+
+def add(
+    run_dir: Path,
+    name: str | None = None,
+    seeds: int = 3,
+    workers: int = 2,
+    task: str = "push",
+    evaluation: Path | None = None,
+) -> Path:
+    """Copy a finished training run into the zoo with its card; returns the entry folder. Its
+    success is measured now (``seeds`` episodes per configuration of its subset), or read from
+    ``evaluation`` (a success.csv of the training split that has the run as a column)."""
     run_dir = Path(run_dir)
     missing = [f for f in FILES if not (run_dir / f).is_file()]
     if missing:
         raise ConfigError(f"{run_dir}: not a finished vbes train-push run (missing {', '.join(missing)})")
-    rate, config = measure_success(run_dir, seeds, workers)
+    if evaluation is not None:
+        rate, config, seeds = success_from_evaluation(Path(evaluation), run_dir)
+    else:
+        rate, config = measure_success(run_dir, seeds, workers)
     name = name or config["name"]
     dest = zoo_dir() / task / name
     tmp = dest.with_name(dest.name + ".tmp")
