@@ -302,6 +302,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_selector_bench(bench_sub)
     add_selector_commands(sub)
 
+    from vbes.evaluation.cli import add_commands as add_evaluation_commands
+
+    add_evaluation_commands(sub)
+
     objects = sub.add_parser("objects", help="object catalogues: list, build, import meshes, gallery")
     obj_sub = objects.add_subparsers(dest="objects", required=True, metavar="ACTION")
     catalogue_help = "catalogue presets (grasp-tiny/small/paper, push-tiny/small/paper) or JSON config files"

@@ -69,6 +69,10 @@ class Job:
             len(resolved.cameras),
         )
 
+    def worker_class(self) -> type:
+        """What each process or actor runs (the evaluation's job runs another worker)."""
+        return SceneWorker
+
 
 class SceneWorker:
     """Holds a catalogue, a library and an env; turns a scene plan into its results."""
@@ -91,23 +95,38 @@ class SceneWorker:
     def run(self, scene: dict[str, Any]) -> dict[str, np.ndarray]:
         """Render the scene and run its trials: arrays named as in the store layout, and the
         CPU seconds it took (``CPU_SECONDS``)."""
-        from vbes.behaviors.runner import run_episode
-        from vbes.objects.catalogue import Configuration
-
         cpu = time.process_time()
-        conf = Configuration(scene["object"], scene["scale"], scene["yaw"], scene["pose"])
-        obj, tilt = self.catalogue.instantiate(conf)
-        options = {"object": obj, "object_tilt": tilt, "object_yaw": conf.yaw, "object_xy": np.asarray(scene["xy"])}
-        raw = self.env.unwrapped
-        self.env.reset(seed=scene["seed"], options=options)
-        views = raw.render_views(camera_ids=list(range(self.job.views)), segmentation=False)
-        start = raw.abstract_state()
-        n = len(scene["behaviors"])
-        out: dict[str, np.ndarray] = {
+        options = self.reset(scene)
+        views = self.env.unwrapped.render_views(camera_ids=list(range(self.job.views)), segmentation=False)
+        out = {
             "scenes/rgb": np.stack([v.rgb for v in views]),
             "scenes/depth": np.stack([v.depth for v in views]),
             "scenes/intrinsics": np.stack([v.K for v in views]),
             "scenes/world_T_cam": np.stack([v.world_T_cam for v in views]),
+            **self.run_trials(scene, options),
+        }
+        out[CPU_SECONDS] = np.float64(time.process_time() - cpu)
+        return out
+
+    def reset(self, scene: dict[str, Any]) -> dict[str, Any]:
+        """Reset the env to the scene's settled state; the reset options that give it."""
+        from vbes.objects.catalogue import Configuration
+
+        conf = Configuration(scene["object"], scene["scale"], scene["yaw"], scene["pose"])
+        obj, tilt = self.catalogue.instantiate(conf)
+        options = {"object": obj, "object_tilt": tilt, "object_yaw": conf.yaw, "object_xy": np.asarray(scene["xy"])}
+        self.env.reset(seed=scene["seed"], options=options)
+        return options
+
+    def run_trials(self, scene: dict[str, Any], options: dict[str, Any]) -> dict[str, np.ndarray]:
+        """The object's start box and pose (the env must be at the scene's settled state), then
+        every trial of the scene, each from that state."""
+        from vbes.behaviors.runner import run_episode
+
+        raw = self.env.unwrapped
+        start = raw.abstract_state()
+        n = len(scene["behaviors"])
+        out: dict[str, np.ndarray] = {
             "scenes/box_center": start.box_center,
             "scenes/box_half_extents": start.box_half_extents,
             "scenes/object_pose": np.concatenate([start.object_centroid, start.object_quat]),
@@ -127,7 +146,6 @@ class SceneWorker:
             out["trials/blowup"][t] = result.blowup
             out["trials/goal"][t] = end.goal
             out["trials/final_pose"][t] = np.concatenate([end.object_centroid, end.object_quat])
-        out[CPU_SECONDS] = np.float64(time.process_time() - cpu)
         return out
 
 
@@ -150,7 +168,7 @@ def _init_process(job: Job) -> None:
     # A worker keeps nothing: skip the interpreter's seconds-long teardown of MuJoCo, GL and
     # friends when the pool shuts it down (results are already sent; atexit runs first).
     atexit.register(os._exit, 0)
-    _WORKER = SceneWorker(job)
+    _WORKER = job.worker_class()(job)
 
 
 def _ready_process() -> int:
@@ -165,7 +183,7 @@ def _run_process(scene: dict[str, Any]) -> dict[str, np.ndarray]:
 
 
 class LocalBackend:
-    """N spawned processes, each with its own SceneWorker (spawn: no GL or lock state is
+    """N spawned processes, each with its own worker (spawn: no GL or lock state is
     inherited from the driver)."""
 
     name = "local"
@@ -211,7 +229,7 @@ class LocalBackend:
 
 
 class RayBackend:
-    """One SceneWorker per Ray actor (restarted by Ray if its process dies)."""
+    """One worker per Ray actor (restarted by Ray if its process dies)."""
 
     name = "ray"
 
@@ -238,7 +256,7 @@ class RayBackend:
                 ray.init(num_cpus=self.workers, include_dashboard=False, logging_level=logging.WARNING)
             self._started_ray = True
         count = int(ray.cluster_resources().get("CPU", 1)) if self.address else self.workers
-        actor = ray.remote(num_cpus=1, max_restarts=RETRIES, max_task_retries=RETRIES)(SceneWorker)
+        actor = ray.remote(num_cpus=1, max_restarts=RETRIES, max_task_retries=RETRIES)(self.job.worker_class())
         self._actors = [actor.remote(self.job) for _ in range(count)]
         ray.get([a.ready.remote() for a in self._actors])
         self._idle = list(self._actors) * 2  # two scenes queued per actor

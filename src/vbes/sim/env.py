@@ -24,7 +24,7 @@ import numpy as np
 from vbes import geometry
 from vbes.config import ConfigError, deep_merge, from_dict, require, to_dict
 from vbes.objects.model import ObjectModel, default_objects
-from vbes.sim.cameras import CameraRig, CameraRigConfig
+from vbes.sim.cameras import Camera, CameraRig, CameraRigConfig
 from vbes.sim.render import MultiViewRenderer, View
 from vbes.sim.scene import FINGER_RANGE, GRIP_OFFSET, SceneConfig, SceneModel, build_scene
 
@@ -558,7 +558,36 @@ class TabletopEnv(gym.Env):
             mujoco.mj_camlight(scene.model, d)
         seg = self.config.cameras.segmentation if segmentation is None else segmentation
         pairs = [(int(scene.rig_cameras[i]), cam) for i, cam in cams]
-        return self.renderer.render(d, pairs, segment_geom=scene.object_visual_geom if seg else None)
+        segment = scene.object_visual_geom if seg else None
+        return self.renderer.render(d, pairs, segment_geom=segment, lamp=self.rig.cameras[0])
+
+    def render_cameras(self, cameras: list[Camera]) -> list[View]:
+        """Render arbitrary cameras (e.g. of another rig) at the current state, through this
+        rig's MuJoCo camera slots; at most one per slot, no larger than the rig's images."""
+        scene, d = self.scene, self.data
+        if scene is None or d is None:
+            raise RuntimeError("render_cameras() called before reset()")
+        if len(cameras) > len(self.rig):
+            raise ConfigError(f"cameras: at most {len(self.rig)} per render (the rig's slots), got {len(cameras)}")
+        width, height = self.rig.max_size
+        slots = np.asarray(scene.rig_cameras[: len(cameras)], dtype=int)
+        m = scene.model
+        saved = (m.cam_pos[slots].copy(), m.cam_quat[slots].copy(), m.cam_fovy[slots].copy())
+        pairs = []
+        for i, cam in enumerate(cameras):
+            if cam.width > width or cam.height > height:
+                size = f"{cam.width} x {cam.height}"
+                raise ConfigError(f"cameras[{i}]: image {size} exceeds the rig's {width} x {height}")
+            mid = int(scene.rig_cameras[i])
+            scene.model.cam_pos[mid] = cam.world_T_cam[:3, 3]
+            scene.model.cam_quat[mid] = geometry.opencv_to_mujoco_quat(cam.world_T_cam)
+            scene.model.cam_fovy[mid] = cam.fovy_deg
+            pairs.append((mid, cam))
+        mujoco.mj_camlight(scene.model, d)
+        views = self.renderer.render(d, pairs, lamp=self.rig.cameras[0])
+        m.cam_pos[slots], m.cam_quat[slots], m.cam_fovy[slots] = saved  # the slots as they were
+        mujoco.mj_camlight(m, d)
+        return views
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":

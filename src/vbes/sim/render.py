@@ -51,6 +51,18 @@ def gl_context(width: int, height: int) -> mujoco.GLContext:
     return module.GLContext(width, height)
 
 
+def _free_camera(camera: Camera, distance: float = 0.5) -> mujoco.MjvCamera:
+    """A MuJoCo free camera at ``camera``'s position looking along its optical axis."""
+    position, forward = camera.world_T_cam[:3, 3], camera.world_T_cam[:3, 2]
+    free = mujoco.MjvCamera()
+    free.type = mujoco.mjtCamera.mjCAMERA_FREE
+    free.lookat[:] = position + distance * forward
+    free.distance = distance
+    free.azimuth = float(np.degrees(np.arctan2(forward[1], forward[0])))
+    free.elevation = float(np.degrees(np.arcsin(np.clip(forward[2], -1.0, 1.0))))
+    return free
+
+
 class MultiViewRenderer:
     """Renders several model cameras of one model from one scene update."""
 
@@ -86,15 +98,24 @@ class MultiViewRenderer:
         data: mujoco.MjData,
         cameras: list[tuple[int, Camera]],
         segment_geom: int | None = None,
+        lamp: Camera | None = None,
     ) -> list[View]:
-        """Render ``(model camera id, Camera)`` pairs; a mask of ``segment_geom`` if given."""
+        """Render ``(model camera id, Camera)`` pairs; a mask of ``segment_geom`` if given.
+
+        MuJoCo places its headlight at the camera of the scene update. With ``lamp`` that is
+        this fixed pose for every view, so a view's pixels do not depend on which other views
+        are rendered with it; without, the first camera of the list lights them all."""
         model, scene, ctx = self._model, self._scene, self._ctx
         assert model is not None and ctx is not None
         self._gl.make_current()
+        if lamp is not None:
+            mujoco.mjv_updateScene(
+                model, data, self.option, None, _free_camera(lamp), mujoco.mjtCatBit.mjCAT_ALL, scene
+            )
         views = []
         for k, (cam_id, cam) in enumerate(cameras):
             self._cam.fixedcamid = cam_id
-            if k == 0:
+            if k == 0 and lamp is None:
                 mujoco.mjv_updateScene(model, data, self.option, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, scene)
             else:
                 mujoco.mjv_updateCamera(model, data, self._cam, scene)

@@ -1,0 +1,168 @@
+"""Command-line parts of the evaluation, for :func:`vbes.cli.build_parser` to mount:
+``vbes evaluate`` and ``vbes reproduce``."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+from pathlib import Path
+
+from vbes.config import ConfigError, read_json
+
+
+def _rigs(specs: list[str] | None) -> dict[str, dict] | None:
+    """``NAME=JSON`` or ``NAME=FILE.json`` -> CameraRigConfig overrides per rig name."""
+    if not specs:
+        return None
+    out = {}
+    for spec in specs:
+        name, sep, value = spec.partition("=")
+        if not sep or not name:
+            raise ConfigError(f"--rig {spec!r}: expected NAME=JSON or NAME=FILE.json")
+        if Path(value).is_file():
+            rig = read_json(value)
+        else:
+            try:
+                rig = json.loads(value)
+            except json.JSONDecodeError as err:
+                raise ConfigError(f"--rig {name}: not JSON nor a file: {err.msg}") from None
+        if not isinstance(rig, dict):
+            raise ConfigError(f"--rig {name}: expected a JSON object of CameraRigConfig fields, got {rig!r}")
+        out[name] = rig
+    return out
+
+
+def _plugins(modules: list[str] | None) -> None:
+    for module in modules or []:
+        try:
+            importlib.import_module(module)
+        except ImportError as err:
+            raise ConfigError(f"--plugin {module}: cannot import it ({err})") from None
+
+
+def print_summary(summary: dict, out: Path) -> None:
+    print((out / "table.md").read_text())
+    agree, n = summary["replay_agrees"], len(summary["samples"])
+    print(f"replayed sample episodes agreeing with the rollouts: {agree}/{n}")
+    print(f"report: {(out / 'index.html').resolve()}")
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from vbes.evaluation.online import EvalConfig
+    from vbes.evaluation.run import evaluate
+
+    _plugins(args.plugin)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    config = EvalConfig(
+        catalogue=args.catalogue,
+        library=args.library,
+        task=args.task,
+        split=args.split,
+        episodes_per_configuration=args.episodes,
+        max_configurations=args.max_configurations,
+        seed=args.seed,
+        views=args.views,
+    )
+    rigs = _rigs(args.rig)
+    if rigs is not None:
+        config.rigs = rigs
+    out = Path(args.out)
+    summary = evaluate(
+        config,
+        out,
+        selector=args.selector,
+        train_data=args.train_data,
+        policies=args.policies,
+        workers=args.workers,
+        backend=args.backend,
+        ray_address=args.ray_address,
+        samples=args.samples,
+        progress=not args.no_progress,
+    )
+    print_summary(summary, out)
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from vbes.reproduce import reproduce
+
+    summary, out = reproduce(
+        args.task,
+        args.scale,
+        Path(args.out) if args.out else None,
+        workers=args.workers,
+        backend=args.backend,
+        ray_address=args.ray_address,
+        progress=not args.no_progress,
+    )
+    print_summary(summary, out)
+    return 0
+
+
+def _backend_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None, help="parallel simulation workers (default: all cores)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local", help="local processes or Ray actors")
+    p.add_argument("--ray-address", default=None, help="an existing Ray cluster (with --backend ray)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    from vbes.evaluation.policies import DEFAULT_POLICIES, policy_names
+
+    ev = sub.add_parser(
+        "evaluate",
+        help="closed-loop evaluation on unseen objects and views, with a report",
+        description="Run every library behavior on episodes of held-out objects while rendering "
+        "views from each camera rig, let every policy (the selector, random, the best single "
+        "behavior, the oracle, registered baselines) choose from the views, and write table.md, "
+        "CSV/JSON of every episode, charts, replayed sample episodes and index.html under --out. "
+        "Rerunning the same command reuses the finished rollouts.",
+    )
+    ev.add_argument("--catalogue", default="grasp-small", help="object catalogue (preset or JSON; default grasp-small)")
+    ev.add_argument("--library", default="grasp-30", help="behavior library (name or spec JSON; default grasp-30)")
+    ev.add_argument("--task", choices=["grasp", "push"], default=None, help="default: the library's task")
+    ev.add_argument("--split", choices=["test", "train"], default="test", help="objects: test (unseen, default)")
+    ev.add_argument("--episodes", type=int, default=3, help="episodes per configuration (default 3)")
+    ev.add_argument("--max-configurations", type=int, default=None, help="only the first N configurations")
+    ev.add_argument("--seed", type=int, default=1, help="episode seed (default 1; collections use 0)")
+    ev.add_argument("--views", type=int, default=3, help="views drawn from each rig per episode (default 3)")
+    ev.add_argument(
+        "--rig",
+        action="append",
+        metavar="NAME=JSON",
+        help="a camera rig as CameraRigConfig fields over the training rig, e.g. "
+        'unseen=\'{"azimuths_deg": [18, 54], "distance": 0.6}\' (repeatable; default: the training rig '
+        "and one with azimuths offset by 18 degrees at 0.6 m)",
+    )
+    ev.add_argument("--selector", default=None, help="trained selector checkpoint (best.pt)")
+    ev.add_argument("--train-data", default=None, help="training scene store (picks the best single behavior)")
+    ev.add_argument(
+        "--policies",
+        nargs="+",
+        default=None,
+        help=f"policies to score (registered: {', '.join(policy_names())}; default: "
+        f"{' '.join(DEFAULT_POLICIES)}, those whose inputs are given)",
+    )
+    ev.add_argument("--plugin", action="append", help="import this module first (it may register policies)")
+    ev.add_argument("--samples", type=int, default=4, help="episodes to replay live as GIFs (default 4)")
+    ev.add_argument("--threads", type=int, default=None, help="torch CPU threads for the selector")
+    ev.add_argument("--out", default="runs/evaluate", help="report folder (default runs/evaluate)")
+    _backend_args(ev)
+    ev.set_defaults(func=_cmd_evaluate)
+
+    rp = sub.add_parser(
+        "reproduce",
+        help="the whole pipeline for one task and scale, stage by stage, resumable",
+        description="objects -> library -> collection -> selector (+ detector) -> baselines -> "
+        "evaluation -> report. Each stage is skipped when its output exists and matches its "
+        "config; an interrupted run resumes where it stopped.",
+    )
+    rp.add_argument("--task", choices=["grasp", "push"], default="grasp", help="which task (default grasp)")
+    rp.add_argument("--scale", choices=["tiny", "small", "paper"], default="tiny", help="preset scale (default tiny)")
+    rp.add_argument("--out", default=None, help="run folder (default runs/reproduce/TASK-SCALE)")
+    _backend_args(rp)
+    rp.set_defaults(func=_cmd_reproduce)

@@ -1,0 +1,76 @@
+"""``vbes evaluate``: rollouts on unseen objects, every policy's choices, the report."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vbes.config import ConfigError, to_dict
+from vbes.evaluation.online import EvalConfig, run_rollouts
+from vbes.evaluation.policies import DEFAULT_POLICIES, PolicyContext, make_policy, score
+from vbes.evaluation.report import write_report
+
+
+def training_success(store: str | os.PathLike, behaviors: list[str]) -> dict[str, float]:
+    """Success per behavior on a training store (what best-single and the oracle's tie-break use)."""
+    from vbes.data.inspect import info
+
+    per = info(store)["per_behavior"]
+    if not set(per) & set(behaviors):
+        raise ConfigError(f"train data {store}: its behaviors {list(per)[:3]}... are not the library's")
+    return {b: float(per[b]["success"]["rate"]) if per.get(b, {}).get("trials") else 0.0 for b in behaviors}
+
+
+def evaluate(
+    config: EvalConfig,
+    out: str | os.PathLike,
+    selector: str | os.PathLike | None = None,
+    train_data: str | os.PathLike | None = None,
+    policies: list[str] | None = None,
+    workers: int | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
+    samples: int = 4,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Rollouts (resumed if present), then the policies, then the report under ``out``."""
+    start = time.perf_counter()
+    out = Path(out)
+    if selector is not None and not Path(selector).is_file():
+        raise ConfigError(f"selector: no checkpoint at {selector}")
+    rollouts = run_rollouts(config, out, workers, backend, ray_address, progress)
+    rollout_s = time.perf_counter() - start
+    behaviors = rollouts.behaviors
+    success = training_success(train_data, behaviors) if train_data is not None else None
+    context = PolicyContext(
+        behaviors=behaviors,
+        task=rollouts.task,
+        library=rollouts.header["library"]["name"],
+        seed=config.seed,
+        selector=Path(selector) if selector is not None else None,
+        training_success=success,
+    )
+    if policies is None:
+        policies = [
+            p
+            for p in DEFAULT_POLICIES
+            if not (p.startswith("vbes") and selector is None) and not (p == "best-single" and success is None)
+        ]
+    chosen = {name: make_policy(name, context) for name in policies}
+    scores = score(rollouts, chosen, progress)
+    prior = np.asarray([(success or {}).get(b, 0.0) for b in behaviors])
+    run_info = {
+        "config": to_dict(config),
+        "selector": str(selector) if selector else None,
+        "train_data": str(train_data) if train_data else None,
+        "policies": policies,
+        "backend": backend,
+        "workers": workers,
+        "rollout_seconds": round(rollout_s, 1),
+    }
+    summary = write_report(out, rollouts, scores, prior, samples, run_info=run_info)
+    return summary

@@ -1,0 +1,187 @@
+"""``vbes reproduce --task grasp|push --scale tiny|small|paper``: the whole pipeline.
+
+Stages, in order: objects (the catalogue, validated in simulation) -> library (the behavior
+spec; push uses the model zoo's trained policies) -> collection (the training scene store)
+-> selector (GRNN features, detector and behavior keys, validated on a held-out share of the
+*training* objects, so the test objects stay unseen until the evaluation) -> baselines (none
+are registered yet) -> evaluation (rollouts on the test objects from the training rig and an
+unseen rig) -> report. Each stage writes ``stages/<name>.json`` with the digest of its config
+and inputs; a rerun skips a stage whose record matches and whose outputs exist, and the
+collection, selector training and rollouts resume inside a stage after an interruption.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vbes.config import ConfigError, deep_merge, from_dict, to_dict
+from vbes.files import atomic_write_bytes
+
+
+@dataclass
+class Scale:
+    """Everything a scale decides, per task."""
+
+    catalogue: str
+    library: str
+    behaviors_per_scene: int
+    scenes_per_configuration: int
+    selector_preset: str
+    selector: dict[str, Any] = field(default_factory=dict)
+    """TrainConfig fields over the preset."""
+    episodes_per_configuration: int = 3
+    max_test_configurations: int | None = None
+
+
+#: tiny fits `make demo` (minutes on 2 cores); small is the CPU reference; paper needs a GPU.
+SCALES: dict[tuple[str, str], Scale] = {
+    ("grasp", "tiny"): Scale("grasp-tiny", "grasp-30", 10, 2, "tiny", {"steps": 300, "val_every": 100}, 2),
+    ("grasp", "small"): Scale("grasp-small", "grasp-30", 10, 3, "small", {}, 3),
+    ("grasp", "paper"): Scale("grasp-paper", "grasp-30", 10, 3, "paper", {}, 3),
+    ("push", "tiny"): Scale("push-tiny", "push-zoo", 5, 2, "tiny", {"steps": 300, "val_every": 100}, 2),
+    ("push", "small"): Scale("push-small", "push-zoo", 5, 2, "small", {}, 3),
+    ("push", "paper"): Scale("push-paper", "push-zoo", 5, 3, "paper", {}, 3),
+}
+
+
+def _digest(value: Any) -> str:
+    return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+class Pipeline:
+    """Runs stages, skipping those whose recorded digest matches."""
+
+    def __init__(self, out: Path, progress: bool):
+        self.out, self.progress = out, progress
+        self.records: dict[str, dict[str, Any]] = {}
+
+    def stage(self, name: str, inputs: Any, outputs: list[Path], run: Callable[[], Any]) -> Any:
+        path = self.out / "stages" / f"{name}.json"
+        digest = _digest(inputs)
+        if path.is_file():
+            record = json.loads(path.read_text())
+            if record.get("digest") == digest and all(p.exists() for p in outputs):
+                print(f"[reproduce] {name}: up to date, skipped ({path})")
+                self.records[name] = record
+                return record.get("result")
+        print(f"[reproduce] {name}: running")
+        start = time.perf_counter()
+        result = run()
+        seconds = round(time.perf_counter() - start, 1)
+        record = {"digest": digest, "inputs": inputs, "result": result, "seconds": seconds}
+        atomic_write_bytes(path, json.dumps(record, indent=1, default=str).encode())
+        self.records[name] = record
+        print(f"[reproduce] {name}: done in {record['seconds']:.0f} s")
+        return result
+
+
+def reproduce(
+    task: str,
+    scale: str,
+    out: Path | None = None,
+    workers: int | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> tuple[dict[str, Any], Path]:
+    """Run (or resume) the pipeline; the evaluation summary and the run folder."""
+    from vbes.behaviors.evaluate import library_spec
+    from vbes.data.collect import collect
+    from vbes.data.plan import CollectConfig
+    from vbes.evaluation.online import EvalConfig
+    from vbes.evaluation.run import evaluate
+    from vbes.objects.catalogue import build_catalogue, catalogue_config
+    from vbes.selector.config import TrainConfig, preset
+
+    if (task, scale) not in SCALES:
+        raise ConfigError(f"reproduce: no preset for task {task!r} at scale {scale!r}")
+    s = SCALES[task, scale]
+    out = Path(out) if out is not None else Path("runs/reproduce") / f"{task}-{scale}"
+    pipe = Pipeline(out, progress)
+
+    cat_config = catalogue_config(s.catalogue)
+
+    def objects() -> dict[str, Any]:
+        from vbes.sim.settle import SettleCheck
+
+        cat = build_catalogue(cat_config, validator=SettleCheck(), workers=workers or 2)
+        return {split: len(cat.configurations[split]) for split in ("train", "test")}  # type: ignore[index]
+
+    pipe.stage("objects", to_dict(cat_config), [], objects)
+
+    spec = library_spec(s.library)
+    library_path = out / "library.json"
+
+    def library() -> dict[str, Any]:
+        spec.save(library_path)
+        return {"name": spec.name, "behaviors": len(spec.behaviors)}
+
+    pipe.stage("library", dataclasses.asdict(spec), [library_path], library)
+
+    collect_config = CollectConfig(
+        catalogue=s.catalogue,
+        library=str(library_path),
+        split="train",
+        behaviors_per_scene=s.behaviors_per_scene,
+        scenes_per_configuration=s.scenes_per_configuration,
+    )
+    store = out / "data" / "train"
+
+    def collection() -> dict[str, Any]:
+        report = collect(collect_config, store, workers, backend, ray_address, progress)
+        return {"scenes": report.scenes, "trials": report.trials, "seconds": round(report.seconds, 1)}
+
+    pipe.stage("collection", {"collect": to_dict(collect_config), "library": pipe.records["library"]["digest"]},
+               [store], collection)  # fmt: skip
+
+    train_config = from_dict(TrainConfig, deep_merge(to_dict(preset(s.selector_preset)), s.selector), "selector")
+    selector_dir = out / "selector"
+
+    def selector() -> dict[str, Any]:
+        from vbes.selector.data import open_data
+        from vbes.selector.train import train_selector
+
+        data = open_data(str(store), train_config.views_per_scene, train_config.val_fraction, train_config.seed)
+        summary = train_selector(train_config, data, selector_dir, progress=progress)
+        best = (summary.get("best") or {}).get("metrics", {})
+        return {k: best.get(k) for k in ("selection", "oracle", "best_single", "auc", "view_invariance")}
+
+    selector_inputs = {"train": to_dict(train_config), "data": pipe.records["collection"]["digest"]}
+    pipe.stage("selector", selector_inputs, [selector_dir / "best.pt"], selector)
+
+    pipe.stage("baselines", {"registered": []}, [], lambda: {"note": "no baselines are registered yet"})
+
+    eval_config = EvalConfig(
+        catalogue=s.catalogue,
+        library=str(library_path),
+        split="test",
+        episodes_per_configuration=s.episodes_per_configuration,
+        max_configurations=s.max_test_configurations,
+        views=train_config.input_views,
+    )
+    report_dir = out / "report"
+
+    def evaluation() -> dict[str, Any]:
+        summary = evaluate(
+            eval_config,
+            report_dir,
+            selector=selector_dir / "best.pt",
+            train_data=store,
+            workers=workers,
+            backend=backend,
+            ray_address=ray_address,
+            progress=progress,
+        )
+        return {"targets": summary["targets"], "table": str(report_dir / "table.md")}
+
+    eval_inputs = {"evaluate": to_dict(eval_config), "selector": pipe.records["selector"]["digest"]}
+    pipe.stage("evaluation", eval_inputs, [report_dir / "index.html", report_dir / "summary.json"], evaluation)
+    summary = json.loads((report_dir / "summary.json").read_text())
+    return summary, report_dir

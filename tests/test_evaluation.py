@@ -1,0 +1,270 @@
+"""Closed-loop evaluation: rendering other rigs, rollouts (resumed, refused, replayed live),
+the policies, the report and its targets, the reproduce stages and the command's errors.
+
+Small on purpose: push-tiny with 3 scripted pushers, a 3-camera 64 x 64 rig, 2 configurations
+x 2 episodes (12 behavior runs).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from vbes.behaviors.base import LibrarySpec
+from vbes.behaviors.evaluate import library_spec
+from vbes.cli import main
+from vbes.config import ConfigError
+from vbes.evaluation.online import Episode, EvalConfig, Replayer, load_rollouts, run_rollouts, table_center
+from vbes.evaluation.policies import (
+    PolicyContext,
+    Scores,
+    SelectorPolicy,
+    make_policy,
+    register_policy,
+    score,
+)
+from vbes.evaluation.report import cell, targets, write_report
+from vbes.evaluation.run import evaluate
+from vbes.evaluation.stats import wilson_interval
+from vbes.reproduce import Pipeline
+from vbes.sim import ENV_IDS
+
+torch.set_num_threads(1)
+
+SMALL_RIG = {"cameras": {"azimuths_deg": [0, 120, 240], "elevations_deg": [40], "width": 64, "height": 64}}
+UNSEEN = {"azimuths_deg": [60, 180, 300], "distance": 0.6}
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("eval-config") / "push-3.json"
+    LibrarySpec("push-3", "push", library_spec("push-scripted").behaviors[:3]).save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def config(library) -> EvalConfig:
+    return EvalConfig(
+        catalogue="push-tiny",
+        library=str(library),
+        episodes_per_configuration=2,
+        max_configurations=2,
+        views=2,
+        rigs={"training": {}, "unseen": UNSEEN},
+        env=SMALL_RIG,
+    )
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory, config) -> Path:
+    out = tmp_path_factory.mktemp("eval") / "run"
+    run_rollouts(config, out, workers=1, progress=False)
+    return out
+
+
+def test_render_cameras_draws_any_camera_like_the_rig_does():
+    env = gym.make(ENV_IDS["push"], config=SMALL_RIG, disable_env_checker=True)
+    raw = env.unwrapped
+    env.reset(seed=3)
+    before = raw.render_views(camera_ids=[0, 1])
+    moved = raw.render_cameras([raw.rig.cameras[2], raw.rig.cameras[1]])
+    assert np.array_equal(moved[0].rgb, raw.render_views(camera_ids=[2])[0].rgb)
+    assert np.array_equal(moved[1].rgb, before[1].rgb)
+    np.testing.assert_allclose(moved[1].depth, before[1].depth, atol=1e-5)
+    after = raw.render_views(camera_ids=[0, 1])  # the borrowed slots were put back
+    assert all(np.array_equal(a.rgb, b.rgb) for a, b in zip(before, after, strict=True))
+    with pytest.raises(ConfigError, match="at most 3"):
+        raw.render_cameras([raw.rig.cameras[0]] * 4)
+    from vbes.sim.cameras import ViewSpec, resolve_view
+
+    big = resolve_view(ViewSpec(width=128, height=128), "big", raw.config.scene.table_top_center)
+    with pytest.raises(ConfigError, match="exceeds the rig's 64 x 64"):
+        raw.render_cameras([big])
+    env.close()
+
+
+def test_rollouts_record_every_behavior_and_each_rigs_views(run, config):
+    r = load_rollouts(run)
+    assert len(r.episodes) == 4 and r.rigs == ["training", "unseen"] and r.task == "push"
+    assert r.behaviors == [b.name for b in library_spec(config.library).behaviors]
+    table = table_center(r.header["env"])
+    for ep in r.episodes:
+        assert ep.success.shape == (3,) and set(np.unique(ep.success)) <= {0, 1}
+        assert len(set(ep.trial_seeds)) == 1  # every behavior meets the same goal
+        for rig, distance in (("training", 0.5), ("unseen", 0.6)):
+            v = ep.views[rig]
+            assert v["rgb"].shape == (2, 64, 64, 3) and v["depth"].shape == (2, 64, 64)
+            assert len(set(v["camera_ids"].tolist())) == 2
+            eyes = v["world_T_cam"][:, :3, 3]
+            np.testing.assert_allclose(np.linalg.norm(eyes - table, axis=1), distance, atol=1e-5)
+        assert not np.array_equal(ep.views["training"]["rgb"], ep.views["unseen"]["rgb"])
+
+
+def test_rollouts_resume_and_refuse_another_config(run, config, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(run, copy)
+    gone = copy / "rollouts" / "episode-00002.npz"
+    gone.unlink()
+    with pytest.raises(ConfigError, match="1 of 4 episodes missing"):
+        load_rollouts(copy)
+    again = run_rollouts(config, copy, workers=1, progress=False)
+    ref = load_rollouts(run)
+    assert gone.is_file()
+    for a, b in zip(again.episodes, ref.episodes, strict=True):
+        assert np.array_equal(a.success, b.success)
+        assert np.array_equal(a.views["unseen"]["rgb"], b.views["unseen"]["rgb"])
+    other = EvalConfig(**{**config.__dict__, "seed": 2})
+    with pytest.raises(ConfigError, match=r"another evaluation \(config.seed differs\)"):
+        run_rollouts(other, copy, workers=1, progress=False)
+
+
+def test_recorded_outcomes_are_what_a_live_run_gives(run):
+    r = load_rollouts(run)
+    replayer = Replayer(r)
+    for ep in r.episodes[:2]:
+        for b in range(len(r.behaviors)):
+            success, frames = replayer.replay(ep, b)
+            assert success == bool(ep.success[b]) and frames[0].ndim == 3
+    replayer.close()
+
+
+def _episode(index: int, success: list[int], category: str = "can") -> Episode:
+    z = np.zeros(3, np.float32)
+    return Episode(index, index, f"obj-{index}", category, "upright", 1.0, 0.0, index, (0.0, 0.0), (1,) * 3,
+                   np.asarray(success), z, z, z, {})  # fmt: skip
+
+
+def test_reference_policies_choose_as_defined():
+    ctx = PolicyContext(["a", "b", "c"], "push", "lib", seed=0, training_success={"a": 0.2, "b": 0.5, "c": 0.4})
+    oracle = make_policy("oracle", ctx)
+    best = make_policy("best-single", ctx)
+    rand = make_policy("random", ctx)
+    eps = [_episode(0, [1, 0, 1]), _episode(1, [0, 0, 0]), _episode(2, [1, 1, 0])]
+    assert [oracle.choose(e, "r") for e in eps] == [2, 1, 1]  # among successes, the best on training data
+    assert best.name == "Best single behavior (b)" and {best.choose(e, "r") for e in eps} == {1}
+    picks = [rand.choose(_episode(i, [0, 0, 0]), "r") for i in range(300)]
+    assert picks == [rand.choose(_episode(i, [0, 0, 0]), "r") for i in range(300)]  # same seed, same picks
+    assert abs(np.mean(np.asarray(picks) == 0) - 1 / 3) < 0.08
+    with pytest.raises(ConfigError, match="unknown policy 'nope'"):
+        make_policy("nope", ctx)
+    with pytest.raises(ConfigError, match="best-single: needs the training data"):
+        make_policy("best-single", PolicyContext(["a"], "push", "lib"))
+    with pytest.raises(ConfigError, match="needs a checkpoint"):
+        make_policy("vbes", ctx)
+
+
+class _Last:
+    name = "Always the last behavior"
+
+    def choose(self, episode: Episode, rig: str) -> int:
+        return 2
+
+
+register_policy("test-last")(lambda context: _Last())
+
+
+def test_report_cells_targets_and_same_seed_same_table(run, config, tmp_path):
+    r = load_rollouts(run)
+    policies = {k: make_policy(k, PolicyContext(r.behaviors, "push", "push-3")) for k in ("random", "oracle")}
+    policies["test-last"] = make_policy("test-last", PolicyContext(r.behaviors, "push", "push-3"))
+    scores = score(r, policies, progress=False)
+    wins = sum(int(ep.success[2]) for ep in r.episodes)
+    assert scores.success["test-last", "unseen"].tolist() == [int(ep.success[2]) for ep in r.episodes]
+    assert scores.success["oracle", "training"].tolist() == [int(ep.success.any()) for ep in r.episodes]
+    summary = write_report(tmp_path / "rep", r, scores, np.zeros(3), samples=1, selector_key="test-last")
+    lo, hi = wilson_interval(wins, 4)
+    row = summary["table"]["test-last"]["training"]
+    assert (row["successes"], row["n"]) == (wins, 4) and (row["ci95_low"], row["ci95_high"]) == (lo, hi)
+    md = (tmp_path / "rep" / "table.md").read_text()
+    assert f"| Always the last behavior | {cell(row)} |" in md and "(n=4)" in md
+    oracle = summary["table"]["oracle"]["training"]["rate"]
+    assert summary["targets"]["vbes_over_oracle"]["value"] == pytest.approx(row["rate"] / oracle)
+    assert summary["replay_agrees"] == 1 and len(list((tmp_path / "rep" / "samples").glob("*.gif"))) == 1
+    csv_rows = (tmp_path / "rep" / "episodes.csv").read_text().splitlines()
+    assert len(csv_rows) == 5 and "test-last@unseen:success" in csv_rows[0]
+    for name in ("bars.png", "categories.png", "confusion.png"):
+        assert (tmp_path / "rep" / name).read_bytes()[:4] == b"\x89PNG"
+    html = (tmp_path / "rep" / "index.html").read_text()
+    assert "Always the last behavior" in html and "samples/episode-" in html
+
+    a = evaluate(config, tmp_path / "a", policies=["random", "oracle"], workers=1, samples=0, progress=False)
+    shutil.copytree(run / "rollouts", tmp_path / "b" / "rollouts")
+    b = evaluate(config, tmp_path / "b", policies=["random", "oracle"], workers=1, samples=0, progress=False)
+    assert (tmp_path / "a" / "table.md").read_text() == (tmp_path / "b" / "table.md").read_text()
+    assert (tmp_path / "a" / "episodes.csv").read_bytes() == (tmp_path / "b" / "episodes.csv").read_bytes()
+    assert a["table"] == b["table"]
+
+
+def test_targets_follow_the_issue():
+    def row(v: float) -> dict:
+        return {"training": {"rate": v}, "unseen": {"rate": v - 0.04}}
+
+    table = {"vbes": row(0.72), "oracle": row(0.8), "best-single": row(0.45)}
+    t = targets("grasp", table, ["training", "unseen"], "vbes")
+    assert t["vbes_over_oracle"]["value"] == pytest.approx(0.9) and t["vbes_over_oracle"]["met"]
+    assert t["vbes_minus_best_single"]["value"] == pytest.approx(0.27) and t["vbes_minus_best_single"]["met"]
+    assert t["unseen_minus_training"]["met"]
+    table["vbes"]["unseen"]["rate"] = 0.60
+    assert not targets("grasp", table, ["training", "unseen"], "vbes")["unseen_minus_training"]["met"]
+    closer = targets("grasp", {**table, "best-single": row(0.5)}, ["training"], "vbes")
+    assert not closer["vbes_minus_best_single"]["met"] and "unseen_minus_training" not in closer
+
+
+def test_selector_policy_scores_views_and_reports_box_quality(run, tmp_path):
+    from vbes.selector.checkpoint import save_checkpoint
+    from vbes.selector.config import preset
+    from vbes.selector.model import SelectorNet
+
+    r = load_rollouts(run)
+    config = preset("tiny")
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "ck.pt", config, SelectorNet(config.model, r.behaviors), "push-3")
+    policy = SelectorPolicy(tmp_path / "ck.pt", r.behaviors, "gt", "V-BEs, ground-truth box")
+    picks = {policy.choose(ep, "unseen") for ep in r.episodes}
+    assert picks <= {0, 1, 2} and len(policy.latency_ms) == 4
+    detected = SelectorPolicy(tmp_path / "ck.pt", r.behaviors, "depth", "V-BEs, box from depth")
+    scores = score(r, {"vbes-depth-box": detected}, progress=False)
+    assert isinstance(scores, Scores)
+    extras = scores.extras["vbes-depth-box"]
+    assert 0.0 <= extras["box_iou_mean"] <= 1.0 and extras["latency_ms_median"] > 0
+    with pytest.raises(ConfigError, match="checkpoint of library"):
+        SelectorPolicy(tmp_path / "ck.pt", ["x", "y", "z"], "gt", "wrong")
+
+
+def test_pipeline_skips_a_stage_only_when_its_record_matches(tmp_path, capsys):
+    calls = []
+    pipe = Pipeline(tmp_path, progress=False)
+    marker = tmp_path / "made"
+
+    def work():
+        calls.append(1)
+        marker.write_text("x")
+        return {"n": len(calls)}
+
+    assert pipe.stage("s", {"a": 1}, [marker], work) == {"n": 1}
+    assert Pipeline(tmp_path, False).stage("s", {"a": 1}, [marker], work) == {"n": 1} and len(calls) == 1
+    assert "up to date, skipped" in capsys.readouterr().out
+    assert Pipeline(tmp_path, False).stage("s", {"a": 2}, [marker], work) == {"n": 2}  # config changed
+    marker.unlink()
+    assert Pipeline(tmp_path, False).stage("s", {"a": 2}, [marker], work) == {"n": 3}  # output gone
+    record = json.loads((tmp_path / "stages" / "s.json").read_text())
+    assert record["inputs"] == {"a": 2} and record["seconds"] >= 0
+
+
+def test_evaluate_command_rejects_bad_input_on_one_line(tmp_path, capsys, library):
+    base = ["evaluate", "--catalogue", "push-tiny", "--library", str(library), "--out", str(tmp_path / "o")]
+    assert main([*base, "--rig", "unseen={bad json"]) == 2
+    assert main([*base, "--rig", "noequals"]) == 2
+    assert main([*base, "--selector", str(tmp_path / "missing.pt")]) == 2
+    assert main([*base, "--rig", 'far={"distance": -1}', "--max-configurations", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 4 and all(line.startswith("vbes: error: ") for line in err)
+    assert "--rig unseen" in err[0] and "NAME=JSON" in err[1] and "missing.pt" in err[2]
+    assert "evaluate.rigs.far" in err[3] and "distance" in err[3]
+    assert not (tmp_path / "o").exists()
