@@ -124,6 +124,14 @@ def test_rollouts_resume_and_refuse_another_config(run, config, tmp_path):
         run_rollouts(other, copy, workers=1, progress=False)
 
 
+def test_ray_backend_gives_the_same_rollouts(run, config, tmp_path):
+    pytest.importorskip("ray")
+    on_ray = run_rollouts(config, tmp_path / "ray", workers=1, backend="ray", progress=False)
+    for a, b in zip(on_ray.episodes, load_rollouts(run).episodes, strict=True):
+        assert np.array_equal(a.success, b.success)
+        assert all(np.array_equal(a.views[r]["depth"], b.views[r]["depth"]) for r in on_ray.rigs)
+
+
 def test_recorded_outcomes_are_what_a_live_run_gives(run):
     r = load_rollouts(run)
     replayer = Replayer(r)
