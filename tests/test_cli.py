@@ -36,8 +36,8 @@ def test_config_errors_print_one_line_and_exit_2(monkeypatch, capsys):
     assert err == "vbes: error: cameras.width: expected an image size in 1..1024, got -5"
 
 
-def test_demo_writes_views_video_and_summary(tmp_path, capsys):
-    assert cli.main(["demo", "--out", str(tmp_path), "--tasks", "grasp"]) == 0
+def test_scenes_writes_views_video_and_summary(tmp_path, capsys):
+    assert cli.main(["scenes", "--out", str(tmp_path), "--tasks", "grasp"]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [r["task"] for r in summary] == ["grasp"]
     assert summary[0]["success"] is True and summary[0]["final_distance_m"] < 0.05

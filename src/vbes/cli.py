@@ -14,6 +14,21 @@ from vbes.config import ConfigError
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from vbes.evaluation.cli import print_summary
+    from vbes.reproduce import reproduce
+
+    done = []
+    for task in args.tasks:
+        out = Path(args.out) / f"{task}-{args.scale}" if args.out else None
+        summary, report = reproduce(task, args.scale, out, workers=args.workers, progress=not args.no_progress)
+        done.append((summary, report))
+    for summary, report in done:
+        print()
+        print_summary(summary, report)
+    return 0
+
+
+def _cmd_scenes(args: argparse.Namespace) -> int:
     from vbes.demo import run_demo
 
     results = run_demo(Path(args.out), seed=args.seed, tasks=tuple(args.tasks))
@@ -246,14 +261,28 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser(
         "demo",
+        help="the main job: vbes reproduce at the tiny scale for each task, then their tables",
+        description="Runs `vbes reproduce --scale tiny` for each task (objects -> library -> data -> "
+        "selector -> evaluation on unseen objects and an unseen rig -> report), resumable, and "
+        "ends by printing each table and the path of its HTML report.",
+    )
+    demo.add_argument("--tasks", nargs="+", choices=["grasp", "push"], default=["grasp", "push"], help="tasks to run")
+    demo.add_argument("--scale", choices=["tiny", "small", "paper"], default="tiny", help="preset scale (default tiny)")
+    demo.add_argument("--out", default=None, help="parent folder (default runs/reproduce; TASK-SCALE under it)")
+    demo.add_argument("--workers", type=int, default=None, help="simulation workers (default: all cores)")
+    demo.add_argument("--no-progress", action="store_true", help="no progress bars")
+    demo.set_defaults(func=_cmd_demo)
+
+    scenes = sub.add_parser(
+        "scenes",
         help="build each task's scene, render the camera rig and run one scripted episode",
         description="Build the grasp and push scenes, render all rig views (RGB, depth, projected "
         "object box), run one scripted episode per task and write a video of it.",
     )
-    demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
-    demo.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
-    demo.add_argument("--tasks", nargs="+", choices=["grasp", "push"], default=["grasp", "push"], help="tasks to run")
-    demo.set_defaults(func=_cmd_demo)
+    scenes.add_argument("--out", default="runs/scenes", help="output folder (default: runs/scenes)")
+    scenes.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
+    scenes.add_argument("--tasks", nargs="+", choices=["grasp", "push"], default=["grasp", "push"], help="tasks")
+    scenes.set_defaults(func=_cmd_scenes)
 
     bench = sub.add_parser("bench", help="benchmarks against baselines measured in the same run")
     bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
