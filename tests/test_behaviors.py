@@ -180,6 +180,8 @@ def test_wilson_interval_matches_reference_values():
     assert wilson_interval(0, 10) == pytest.approx((0.0, 0.277533), abs=1e-6)
     assert wilson_interval(10, 10) == pytest.approx((0.722467, 1.0), abs=1e-6)
     assert str(Rate(3, 4)).startswith("0.750 [")
+    for n in (3, 12, 60):  # the ends are exact, never float noise beyond the rate
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
 
 
 def test_summary_oracle_best_single_and_heatmap():

@@ -184,8 +184,8 @@ def bars_png(summary: dict[str, Any]) -> bytes:
     x = np.arange(len(rows))
     for i, rig in enumerate(rigs):
         r = np.asarray([row[rig]["rate"] for row in rows])
-        lo = r - np.asarray([row[rig]["ci95_low"] for row in rows])
-        hi = np.asarray([row[rig]["ci95_high"] for row in rows]) - r
+        lo = np.maximum(r - np.asarray([row[rig]["ci95_low"] for row in rows]), 0.0)  # float noise at 0 and 1
+        hi = np.maximum(np.asarray([row[rig]["ci95_high"] for row in rows]) - r, 0.0)
         ax.bar(x + (i - (len(rigs) - 1) / 2) * width, r, width, yerr=[lo, hi], capsize=3, label=f"{rig} rig")
     ax.set_xticks(x, [row["label"].replace(" (", "\n(") for row in rows], fontsize=8)
     ax.set_ylim(0, 1.05)
@@ -341,7 +341,7 @@ def write_report(
     sample_info: list[dict[str, Any]] = []
     if samples:
         replayer = Replayer(rollouts)
-        picks = _sample_episodes(scores.success[key, rig], samples)
+        picks = _sample_episodes(scores.success[key, rig], [e.object for e in rollouts.episodes], samples)
         for e in picks:
             ep = rollouts.episodes[e]
             b = int(scores.choice[key, rig][e])
@@ -377,10 +377,20 @@ def write_report(
     return summary
 
 
-def _sample_episodes(success: np.ndarray, count: int) -> list[int]:
-    """Up to ``count`` episodes, half where the policy succeeded and half where it failed."""
-    wins = [int(i) for i in np.flatnonzero(success)]
-    losses = [int(i) for i in np.flatnonzero(success == 0)]
+def _sample_episodes(success: np.ndarray, objects: list[str], count: int) -> list[int]:
+    """Up to ``count`` episodes, half where the policy succeeded and half where it failed,
+    each of another object while there are others."""
+
+    def spread(indices: list[int]) -> list[int]:
+        first, seen = [], set()
+        for i in indices:
+            if objects[i] not in seen:
+                first.append(i)
+                seen.add(objects[i])
+        return first + [i for i in indices if i not in first]
+
+    wins = spread([int(i) for i in np.flatnonzero(success)])
+    losses = spread([int(i) for i in np.flatnonzero(success == 0)])
     picks = wins[: (count + 1) // 2] + losses[: count // 2]
     rest = [i for i in wins + losses if i not in picks]
     return sorted((picks + rest)[:count])
