@@ -276,3 +276,25 @@ def test_evaluate_command_rejects_bad_input_on_one_line(tmp_path, capsys, librar
     assert "--rig unseen" in err[0] and "NAME=JSON" in err[1] and "missing.pt" in err[2]
     assert "evaluate.rigs.far" in err[3] and "distance" in err[3]
     assert not (tmp_path / "o").exists()
+
+
+def test_a_policy_from_outside_the_package_joins_the_table(tmp_path, capsys, library, monkeypatch):
+    (tmp_path / "my_policies.py").write_text(
+        "from vbes.evaluation.policies import register_policy\n\n"
+        "class First:\n"
+        "    name = 'Always the first behavior'\n"
+        "    def __init__(self, context):\n"
+        "        self.n = len(context.behaviors)\n"
+        "    def choose(self, episode, rig):\n"
+        "        return 0\n\n"
+        "register_policy('always-first')(First)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "o"
+    argv = ["evaluate", "--catalogue", "push-tiny", "--library", str(library), "--max-configurations", "1"]
+    argv += ["--episodes", "1", "--workers", "1", "--samples", "0", "--no-progress", "--out", str(out)]
+    assert main([*argv, "--plugin", "my_policies", "--policies", "always-first", "oracle"]) == 0
+    printed = capsys.readouterr().out
+    assert "| Always the first behavior | " in printed and str((out / "index.html").resolve()) in printed
+    assert main([*argv, "--plugin", "no_such_module_here"]) == 2
+    assert "--plugin no_such_module_here: cannot import it" in capsys.readouterr().err
