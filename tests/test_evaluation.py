@@ -298,3 +298,20 @@ def test_a_policy_from_outside_the_package_joins_the_table(tmp_path, capsys, lib
     assert "| Always the first behavior | " in printed and str((out / "index.html").resolve()) in printed
     assert main([*argv, "--plugin", "no_such_module_here"]) == 2
     assert "--plugin no_such_module_here: cannot import it" in capsys.readouterr().err
+
+
+def test_rollouts_know_the_weights_of_learned_behaviors(tmp_path):
+    from types import SimpleNamespace
+
+    from vbes.behaviors.base import BehaviorSpec
+    from vbes.evaluation.online import checkpoint_digests
+
+    policy = tmp_path / "policy.zip"
+    policy.write_bytes(b"weights v1")
+    spec = LibrarySpec("l", "push", [BehaviorSpec("gen", "sb3-policy", {"checkpoint": str(policy)})])
+    resolved = SimpleNamespace(library=spec)
+    first = checkpoint_digests(resolved)  # type: ignore[arg-type]
+    policy.write_bytes(b"weights v2")
+    assert first["gen"] != checkpoint_digests(resolved)["gen"]  # type: ignore[arg-type]
+    policy.unlink()
+    assert checkpoint_digests(resolved) == {"gen": "missing"}  # type: ignore[arg-type]

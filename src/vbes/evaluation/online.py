@@ -215,8 +215,24 @@ class Rollouts:
         return list(self.header["rigs"])
 
 
+def checkpoint_digests(resolved: Resolved) -> dict[str, str]:
+    """sha256 of every learned behavior's policy file: rollouts of changed weights are refused."""
+    import hashlib
+
+    from vbes.behaviors.zoo import resolve as resolve_checkpoint
+
+    out = {}
+    for b in resolved.library.behaviors:
+        path = b.params.get("checkpoint") if isinstance(b.params, dict) else None
+        if path:
+            file = resolve_checkpoint(str(path))
+            out[b.name] = hashlib.sha256(file.read_bytes()).hexdigest() if file.is_file() else "missing"
+    return out
+
+
 def _header(config: EvalConfig, resolved: Resolved, rigs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return {
+        "checkpoints": checkpoint_digests(resolved),
         "version": ROLLOUT_VERSION,
         "config": to_dict(config),
         "task": resolved.config.task,
