@@ -187,7 +187,7 @@ def bars_png(summary: dict[str, Any]) -> bytes:
         lo = np.maximum(r - np.asarray([row[rig]["ci95_low"] for row in rows]), 0.0)  # float noise at 0 and 1
         hi = np.maximum(np.asarray([row[rig]["ci95_high"] for row in rows]) - r, 0.0)
         ax.bar(x + (i - (len(rigs) - 1) / 2) * width, r, width, yerr=[lo, hi], capsize=3, label=f"{rig} rig")
-    ax.set_xticks(x, [row["label"].replace(" (", "\n(") for row in rows], fontsize=8)
+    ax.set_xticks(x, [row["label"].replace(" (", "\n(").replace(", ", ",\n") for row in rows], fontsize=8)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success on unseen objects")
     ax.set_title(f"{summary['task']} ({summary['episodes']} episodes, 95% Wilson intervals)", fontsize=10)
