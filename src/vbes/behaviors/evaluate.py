@@ -15,6 +15,7 @@ import csv
 import dataclasses
 import io
 import json
+import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -216,7 +217,7 @@ def evaluate_library(
             rows += _evaluate_chunk(spec_dict, catalogue_name, split, chunk)
             bar.update(len(chunk))
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:  # no fork
             futures = [pool.submit(_evaluate_chunk, spec_dict, catalogue_name, split, c) for c in chunks]
             for fut, chunk in zip(futures, chunks, strict=True):
                 rows += fut.result()

@@ -446,9 +446,10 @@ def train_push_library(plan: PushLibraryPlan, progress: bool = True) -> LibraryS
         for run in runs[1:]:
             print(json.dumps(train_push(run, progress=progress)))
     else:
+        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(plan.workers) as pool:
+        with ProcessPoolExecutor(plan.workers, mp_context=multiprocessing.get_context("spawn")) as pool:  # no fork
             for summary in pool.map(train_push, runs[1:], [False] * len(runs[1:])):
                 print(json.dumps(summary))
     members = [

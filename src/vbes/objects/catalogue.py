@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import multiprocessing
 import os
 import zlib
 from collections.abc import Callable
@@ -383,7 +384,9 @@ def build_catalogue(
             results[name] = (obj, reason, repaired)
             bar.update()
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        # spawn, not fork: a forked child of a process that already holds GL contexts or torch
+        # threads (vbes demo runs one task after another) can hang
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = [pool.submit(_build_one, s, config, validator) for s in specs]
             for fut in futures:
                 name, obj, reason, repaired = fut.result()
