@@ -132,6 +132,15 @@ def policy_configs(spec: LibrarySpec) -> dict[str, Any]:
     return out
 
 
+def one_thread() -> None:
+    """One torch thread per simulation worker: learned behaviors run tiny networks, and two
+    threads per worker on shared cores made spawned workers ~3x slower (a forked child gets
+    one thread from torch's fork handler, a spawned one does not)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def _task_env(task: str):
     import gymnasium as gym
 
@@ -151,6 +160,7 @@ def _evaluate_chunk(
     from vbes.objects.catalogue import build_catalogue, catalogue_config
     from vbes.sim.settle import SettleCheck
 
+    one_thread()
     spec = from_dict(LibrarySpec, spec_dict)
     library = build_library(spec)
     catalogue = build_catalogue(catalogue_config(catalogue_name), validator=SettleCheck(), workers=1)

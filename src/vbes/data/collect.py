@@ -79,9 +79,11 @@ class SceneWorker:
 
     def __init__(self, job: Job):
         from vbes.behaviors.base import LibrarySpec, build_library
+        from vbes.behaviors.evaluate import one_thread
         from vbes.objects.catalogue import CatalogueConfig, build_catalogue
         from vbes.sim.settle import SettleCheck
 
+        one_thread()
         self.job = job
         self.catalogue = build_catalogue(
             from_dict(CatalogueConfig, job.catalogue, "catalogue"), validator=SettleCheck(), workers=1
