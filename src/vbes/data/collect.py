@@ -77,13 +77,14 @@ class Job:
 class SceneWorker:
     """Holds a catalogue, a library and an env; turns a scene plan into its results."""
 
-    def __init__(self, job: Job):
+    def __init__(self, job: Job, worker_process: bool = True):
         from vbes.behaviors.base import LibrarySpec, build_library
         from vbes.behaviors.evaluate import one_thread
         from vbes.objects.catalogue import CatalogueConfig, build_catalogue
         from vbes.sim.settle import SettleCheck
 
-        one_thread()
+        if worker_process:
+            one_thread()
         self.job = job
         self.catalogue = build_catalogue(
             from_dict(CatalogueConfig, job.catalogue, "catalogue"), validator=SettleCheck(), workers=1

@@ -133,10 +133,10 @@ def rig_generator(scene_seed: int, rig_index: int) -> np.random.Generator:
 class RolloutWorker(SceneWorker):
     """Renders the drawn views of every rig at the settled state, then runs every behavior."""
 
-    def __init__(self, job: EvalJob):
+    def __init__(self, job: EvalJob, worker_process: bool = True):
         from vbes.sim.cameras import CameraRig, CameraRigConfig
 
-        super().__init__(job)
+        super().__init__(job, worker_process)
         table = table_center(job.env)
         self.rigs = {
             name: CameraRig(from_dict(CameraRigConfig, rig, f"rigs.{name}"), table) for name, rig in job.rigs.items()
@@ -366,7 +366,7 @@ class Replayer(SceneWorker):
         from vbes.sim import ENV_IDS
 
         h = rollouts.header
-        super().__init__(Job(h["task"], h["catalogue"], h["library"], h["env"], 1))
+        super().__init__(Job(h["task"], h["catalogue"], h["library"], h["env"], 1), worker_process=False)
         self.env.close()
         self.env = gym.make(ENV_IDS[h["task"]], config=h["env"], render_mode="rgb_array", disable_env_checker=True)
 
