@@ -247,7 +247,7 @@ def test_selector_policy_scores_views_and_reports_box_quality(run, tmp_path):
 
 def test_pipeline_skips_a_stage_only_when_its_record_matches(tmp_path, capsys):
     calls = []
-    pipe = Pipeline(tmp_path, progress=False)
+    pipe = Pipeline(tmp_path)
     marker = tmp_path / "made"
 
     def work():
@@ -256,11 +256,11 @@ def test_pipeline_skips_a_stage_only_when_its_record_matches(tmp_path, capsys):
         return {"n": len(calls)}
 
     assert pipe.stage("s", {"a": 1}, [marker], work) == {"n": 1}
-    assert Pipeline(tmp_path, False).stage("s", {"a": 1}, [marker], work) == {"n": 1} and len(calls) == 1
+    assert Pipeline(tmp_path).stage("s", {"a": 1}, [marker], work) == {"n": 1} and len(calls) == 1
     assert "up to date, skipped" in capsys.readouterr().out
-    assert Pipeline(tmp_path, False).stage("s", {"a": 2}, [marker], work) == {"n": 2}  # config changed
+    assert Pipeline(tmp_path).stage("s", {"a": 2}, [marker], work) == {"n": 2}  # config changed
     marker.unlink()
-    assert Pipeline(tmp_path, False).stage("s", {"a": 2}, [marker], work) == {"n": 3}  # output gone
+    assert Pipeline(tmp_path).stage("s", {"a": 2}, [marker], work) == {"n": 3}  # output gone
     record = json.loads((tmp_path / "stages" / "s.json").read_text())
     assert record["inputs"] == {"a": 2} and record["seconds"] >= 0
 

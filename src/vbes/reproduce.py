@@ -58,8 +58,8 @@ def _digest(value: Any) -> str:
 class Pipeline:
     """Runs stages, skipping those whose recorded digest matches."""
 
-    def __init__(self, out: Path, progress: bool):
-        self.out, self.progress = out, progress
+    def __init__(self, out: Path):
+        self.out = out
         self.records: dict[str, dict[str, Any]] = {}
 
     def stage(self, name: str, inputs: Any, outputs: list[Path], run: Callable[[], Any]) -> Any:
@@ -104,7 +104,7 @@ def reproduce(
         raise ConfigError(f"reproduce: no preset for task {task!r} at scale {scale!r}")
     s = SCALES[task, scale]
     out = Path(out) if out is not None else Path("runs/reproduce") / f"{task}-{scale}"
-    pipe = Pipeline(out, progress)
+    pipe = Pipeline(out)
 
     cat_config = catalogue_config(s.catalogue)
 

@@ -45,7 +45,6 @@ class PolicyContext:
     """Trained selector checkpoint (best.pt)."""
     training_success: dict[str, float] | None = None
     """Success per behavior on the training data (picks best-single)."""
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 Factory = Callable[[PolicyContext], Policy]
