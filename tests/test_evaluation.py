@@ -120,7 +120,7 @@ def test_rollouts_resume_and_refuse_another_config(run, config, tmp_path):
         assert np.array_equal(a.success, b.success)
         assert np.array_equal(a.views["unseen"]["rgb"], b.views["unseen"]["rgb"])
     other = EvalConfig(**{**config.__dict__, "seed": 2})
-    with pytest.raises(ConfigError, match=r"another evaluation \(config.seed differs\)"):
+    with pytest.raises(ConfigError, match=r"another evaluation \(rollouts.config.seed: 1 recorded, asked 2\)"):
         run_rollouts(other, copy, workers=1, progress=False)
 
 

@@ -90,26 +90,26 @@ _MUST_MATCH = (
 )
 
 
-def _first_difference(a: Any, b: Any, where: str) -> str | None:
-    """Dotted path and both values of the first place where ``a`` and ``b`` differ."""
+def first_difference(a: Any, b: Any, where: str, have: str = "in the store") -> str | None:
+    """Dotted path and both values of the first place where ``a`` (``have``) and ``b`` differ."""
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b), key=str):
             if k not in a or k not in b:
-                return f"{where}.{k}: {a.get(k, 'nothing')!r} in the store, asked {b.get(k, 'nothing')!r}"
-            diff = _first_difference(a[k], b[k], f"{where}.{k}")
+                return f"{where}.{k}: {a.get(k, 'nothing')!r} {have}, asked {b.get(k, 'nothing')!r}"
+            diff = first_difference(a[k], b[k], f"{where}.{k}", have)
             if diff:
                 return diff
         return None
     if isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
-            return f"{where}: {len(a)} entries in the store, asked {len(b)}"
+            return f"{where}: {len(a)} entries {have}, asked {len(b)}"
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            diff = _first_difference(x, y, f"{where}[{i}]")
+            diff = first_difference(x, y, f"{where}[{i}]", have)
             if diff:
                 return diff
         return None
     if a != b:
-        return f"{where}: {a!r} in the store, asked {b!r}"
+        return f"{where}: {a!r} {have}, asked {b!r}"
     return None
 
 
@@ -170,8 +170,8 @@ class SceneStore:
             _create(path, header, plan)
         stored = _read_header(path)
         for key, what in _MUST_MATCH:
-            diff = _first_difference(_summary(stored.get(key)), _summary(header[key]), key)
-            diff = diff or _first_difference(stored.get(key), header[key], key)
+            diff = first_difference(_summary(stored.get(key)), _summary(header[key]), key)
+            diff = diff or first_difference(stored.get(key), header[key], key)
             if diff:
                 raise ConfigError(
                     f"{path}: collected with another {what} ({_shorten(diff)}); "

@@ -33,6 +33,7 @@ from tqdm import tqdm
 from vbes.config import ConfigError, deep_merge, from_dict, require, to_dict
 from vbes.data.collect import CPU_SECONDS, Job, SceneWorker, make_backend, run_scenes
 from vbes.data.plan import CollectConfig, Resolved, resolve
+from vbes.data.store import first_difference
 from vbes.files import atomic_write_bytes
 
 #: The training rig (the env's default: 10 azimuths x 3 elevations at 0.5 m) and a rig the
@@ -246,16 +247,6 @@ def _header(config: EvalConfig, resolved: Resolved, rigs: dict[str, dict[str, An
     }
 
 
-def _first_difference(a: Any, b: Any, where: str = "") -> str | None:
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in sorted(set(a) | set(b)):
-            d = _first_difference(a.get(k), b.get(k), f"{where}.{k}" if where else str(k))
-            if d:
-                return d
-        return None
-    return None if a == b else where or "value"
-
-
 def _episode_path(folder: Path, index: int) -> Path:
     return folder / f"episode-{index:05d}.npz"
 
@@ -286,11 +277,10 @@ def run_rollouts(
     head_path = folder / "header.json"
     if head_path.is_file():
         old = json.loads(head_path.read_text())
-        diff = _first_difference(old, header)
+        diff = first_difference(old, header, "rollouts", have="recorded")
         if diff:
-            raise ConfigError(
-                f"{folder}: holds rollouts of another evaluation ({diff} differs); use another --out or delete it"
-            )
+            hint = "use another --out or delete it"
+            raise ConfigError(f"{folder}: holds rollouts of another evaluation ({diff}); {hint}")
     else:
         atomic_write_bytes(head_path, json.dumps(header, indent=1).encode())
     todo = [s for s in resolved.plan if not _episode_path(folder, s.index).is_file()]
