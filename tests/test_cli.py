@@ -44,3 +44,28 @@ def test_scenes_writes_views_video_and_summary(tmp_path, capsys):
     assert (tmp_path / "grasp" / "views.png").stat().st_size > 10_000
     assert (tmp_path / "grasp" / "episode.mp4").stat().st_size > 10_000
     assert not list(tmp_path.rglob(".*"))  # no temporary files left behind
+
+
+def _parsers(parser):
+    """Every parser reachable from ``parser`` through its subcommands."""
+    import argparse
+
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _parsers(sub)
+
+
+def test_every_help_page_explains_every_option_and_renders_cleanly():
+    """Each subcommand's --help formats (no stray %% from an unformatted description), and
+    every option says what it does."""
+    count = 0
+    for parser in _parsers(cli.build_parser()):
+        text = parser.format_help()
+        assert "%%" not in text, parser.prog
+        for action in parser._actions:
+            if action.option_strings and action.dest != "help":
+                assert action.help, f"{parser.prog} {action.option_strings[0]}: no help"
+        count += 1
+    assert count > 30

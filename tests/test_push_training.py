@@ -257,3 +257,70 @@ def test_library_evaluation_compares_each_specialist_with_the_generalist_on_its_
     assert list(comparison) == ["spec-can"] and comparison["spec-can"]["episodes"] == len(cans) > 0
     assert comparison["spec-can"]["gen"]["successes"] == sum(r["gen"] for r in cans)
     assert comparison["spec-can"]["oracle"]["successes"] == sum(max(r["gen"], r["spec-can"]) for r in cans)
+
+
+def test_specialists_around_a_given_generalist_focus_on_its_failures(tiny_run, tmp_path):
+    """--generalist keeps a finished run, --focus trains specialists only where it fails, and a
+    specialist fine-tuned with keep=best ships the best evaluated policy (step 0 included)."""
+    import torch
+
+    from vbes.behaviors.policies import policy_class
+    from vbes.behaviors.push_training import PushLibraryPlan, plan_runs, train_push_library
+
+    config, _ = tiny_run
+    given = Path(config.out) / "tiny"
+    focus = tmp_path / "success.csv"
+    rows = ["configuration,category,pose,generalist", "0,can,upright,1", "1,can,upright,0", "2,bowl,upright,1"]
+    focus.write_text("\n".join(rows) + "\n")
+    base = PushTrainConfig(**TINY, checkpoint_every=10**9, eval_every=60, eval_episodes=1, out=str(tmp_path / "lib"))
+    overrides = {"q_filter": False, "demonstrators": "warm-start+pushers", "keep": "best", "learning_rate": 3e-4}
+    plan = PushLibraryPlan(
+        catalogue="push-tiny",
+        specialists=8,
+        specialist_steps=130,
+        specialist_demonstrations=2,
+        generalist=str(given),
+        focus=str(focus),
+        specialist_overrides=overrides,
+        base=base,
+    )
+    runs = plan_runs(plan)
+    assert [r.name for r in runs[1:]] == ["specialist-00-can"] and runs[1].groups == ("can/upright",)
+    assert runs[1].warm_start == str(given / "policy.zip")
+    assert (runs[1].q_filter, runs[1].keep, runs[1].learning_rate) == (False, "best", 3e-4)
+    spec = train_push_library(plan, progress=False)
+    assert spec.behaviors[0].params["checkpoint"] == str(given / "policy.zip")  # kept, not retrained
+    assert not (tmp_path / "lib" / "generalist").exists()
+    run = tmp_path / "lib" / "specialist-00-can"
+    curve = (run / "curve.csv").read_text().splitlines()[1:]
+    assert curve[0].startswith("0,")  # the warm start itself was evaluated
+    summary = json.loads((run / "summary.json").read_text())
+    best = max(curve, key=lambda r: float(r.split(",")[1]))
+    assert summary["kept"] == {
+        "policy": "best",
+        "steps": int(best.split(",")[0]),
+        "eval_success": float(best.split(",")[1]),
+    }
+    shipped = policy_class("td3").load(run / "policy.zip", device="cpu").state_dict()
+    kept = policy_class("td3").load(run / "best_policy.zip", device="cpu").state_dict()
+    assert all(torch.equal(shipped[k], kept[k]) for k in kept)
+
+
+def test_specialist_plan_inputs_fail_with_one_line(tmp_path):
+    from vbes.behaviors.push_training import PushLibraryPlan, plan_runs
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("configuration,category\n0,can\n")
+    cases = [
+        ({"focus": str(tmp_path / "missing.csv")}, r"plan\.focus: .*missing\.csv: no such file"),
+        ({"focus": str(bad)}, r"plan\.focus: .*bad\.csv: want columns category, pose and generalist"),
+        ({"generalist": str(tmp_path)}, r"plan\.generalist: .*policy\.zip: no such policy"),
+        ({"specialist_overrides": {"name": "x"}}, r"specialist_overrides: \['name'\] are set per run"),
+        ({"specialist_overrides": {"keep": "worst"}}, r"keep"),
+        ({"specialist_overrides": {"lr": 1.0}}, r"specialist_overrides\.lr: unknown option"),
+    ]
+    for fields, message in cases:
+        with pytest.raises(ConfigError, match=message):
+            plan_runs(PushLibraryPlan(catalogue="push-tiny", specialists=2, **fields))
+    with pytest.raises(ConfigError, match=r"train\.demonstrators: expected pushers when there is no warm_start"):
+        PushTrainConfig(demonstrators="warm-start+pushers").validate()

@@ -375,3 +375,67 @@ def test_lifted_simulator_views_agree_with_the_simulator(scenes):
         truth = torch.nn.functional.interpolate(truth, size=(32, 32), mode="area")[0, 0] > 0.25
         ious.append(float((silhouette & truth).sum() / (silhouette | truth).sum()))
     assert min(ious) > 0.4 and np.mean(ious) > 0.55
+
+
+def tiny_2d(**changes):
+    config = tiny(**changes)
+    model = replace(config.model, features="crops2d", crops2d=replace(config.model.crops2d, image=16, channels=(8, 16)))
+    return replace(config, model=model)
+
+
+def test_image_crops_centre_on_the_projected_point_and_span_the_metric_size():
+    """Against vbes.geometry (numpy) as the independent reference: a crop of an image whose
+    pixels hold their own (u, v) is centred on the projection and spans fx * size / z pixels."""
+    from vbes import geometry
+    from vbes.perception.geometry import image_crops
+
+    K = geometry.intrinsics_from_fovy(45.0, 128, 128)
+    world_T_cam = geometry.look_at(np.array([0.5, -0.3, 0.8]), np.array([0.0, 0.0, 0.4]))
+    center = np.array([0.03, -0.02, 0.45])
+    u, v, z = geometry.project(K, world_T_cam, center[None])[0]
+    us, vs = np.meshgrid(np.arange(128) + 0.5, np.arange(128) + 0.5)
+    image = torch.as_tensor(np.stack([us, vs]), dtype=torch.float32)[None, None]  # B=1, S=1, C=2
+    as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)[None, None]  # noqa: E731
+    crops, depth = image_crops(image, as_t(K), as_t(world_T_cam), as_t(center)[0], 0.1, 9)
+    assert crops.shape == (1, 1, 2, 9, 9) and abs(float(depth[0, 0]) - z) < 1e-5
+    cu, cv = crops[0, 0, :, 4, 4].tolist()
+    assert abs(cu - u) < 1e-3 and abs(cv - v) < 1e-3
+    width = K[0, 0] * 0.1 / z  # pixels the 10 cm span covers at that depth
+    step = float(crops[0, 0, 0, 4, 5] - crops[0, 0, 0, 4, 4])
+    assert abs(step - width / 9) < 1e-3 and float(crops[0, 0, 1, 5, 4] - crops[0, 0, 1, 4, 4]) == pytest.approx(
+        step, abs=1e-3
+    )
+
+
+def test_the_2d_ablation_trains_on_labels_alone_and_pools_views_in_any_order(scenes, tmp_path):
+    config = tiny_2d(steps=30, val_every=15, checkpoint_every=15, lr=3e-3)
+    torch.manual_seed(0)
+    net = SelectorNet(config.model, scenes.behaviors)
+    assert not net.has_3d and not hasattr(net, "grnn") and net.keys.keys.shape == (len(scenes.behaviors), 128)
+    batch = batch_of(scenes, config)
+    out = net.forward_batch(batch)
+    assert out.occupancy is None and out.view is None and out.detector is None
+    assert set(losses(net, out, batch, config.loss)) == {"afford", "total"}
+    flipped = batch.inputs.select(torch.tensor([[1, 0], [1, 0]]))  # the same views, the other order
+    assert torch.allclose(net.score(flipped, batch.box_center), out.logits, atol=1e-5)
+    fixed = batch_of(scenes, config, seed=99, index=(2, 3))
+    with torch.no_grad():
+        before = float(losses(net, net.forward_batch(fixed), fixed, config.loss)["total"])
+    summary = train_selector(config, scenes, tmp_path / "run", progress=False)
+    trained, loaded, _ = load_net(tmp_path / "run" / "checkpoint.pt")
+    assert loaded.model.features == "crops2d"
+    with torch.no_grad():
+        after = float(losses(trained, trained.forward_batch(fixed), fixed, config.loss)["total"])
+    assert after < before and summary["parameters"] == sum(p.numel() for p in trained.parameters())
+    last = json.loads((tmp_path / "run" / "history.json").read_text())[-1]
+    assert {"auc", "selection", "selection_depth_box"} <= set(last) and "detector_iou" not in last
+    pred = Selector(trained, loaded, scenes.library).predict(views_of(scenes.val[0]))
+    assert pred.box_source == "depth" and pred.detections is None and len(pred.ranking) == len(scenes.behaviors)
+
+
+def test_the_2d_ablation_refuses_modes_that_need_a_3d_network():
+    for mode in ("pretrain", "keys"):
+        with pytest.raises(ConfigError, match=r"mode: expected joint for 2D features"):
+            tiny_2d(mode=mode).validate()
+    with pytest.raises(ConfigError, match=r"model\.features: expected grid3d or crops2d"):
+        replace(tiny(), model=replace(tiny().model, features="voxels")).validate()

@@ -221,6 +221,7 @@ def _cmd_library_train_push(args: argparse.Namespace) -> int:
 
 def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
     from vbes.behaviors.push_training import PushLibraryPlan, PushTrainConfig, train_push_library
+    from vbes.config import read_json
 
     base = PushTrainConfig(
         out=args.out,
@@ -238,6 +239,9 @@ def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
         specialist_demonstrations=args.specialist_demonstrations,
         workers=args.workers,
         warm_start=not args.no_warm_start,
+        generalist=args.generalist,
+        focus=args.focus,
+        specialist_overrides=read_json(args.specialist_config) if args.specialist_config else {},
         base=base,
     )
     spec = train_push_library(plan)
@@ -443,7 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run every behavior on every configuration; success matrix CSV, summary, heatmap",
         description="Run every behavior of LIBRARY on every configuration of a catalogue split over "
         "--seeds seeds (the same start and goal for every behavior), in --workers processes. Writes "
-        "success.csv, summary.json (rates with 95%% intervals, oracle, best single, best per "
+        "success.csv, summary.json (rates with 95% intervals, oracle, best single, best per "
         "category) and heatmap.png (behavior x category) under --out.",
     )
     ev.add_argument("library", help="built-in library (grasp-30, push-scripted) or JSON spec")
@@ -514,6 +518,22 @@ def build_parser() -> argparse.ArgumentParser:
     tl.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default="td3", help="algorithm (default td3)")
     tl.add_argument("--no-warm-start", action="store_true", help="train specialists from scratch")
     tl.add_argument("--workers", type=int, default=1, help="specialists trained at once, one process each")
+    tl.add_argument(
+        "--generalist",
+        default=None,
+        help="a finished generalist run folder to keep (e.g. src/vbes/zoo/push/generalist) instead of training one",
+    )
+    tl.add_argument(
+        "--specialist-config",
+        default=None,
+        help="JSON of train-push config fields applied to every specialist (e.g. learning_rate, q_filter)",
+    )
+    tl.add_argument(
+        "--focus",
+        default=None,
+        help="success.csv of `vbes library evaluate` (training split, a generalist column): specialists only "
+        "for the (category, pose) groups where the generalist fails at least once",
+    )
     tl.add_argument(
         "--eval-every", type=int, default=20_000, help="env steps between evaluations and checkpoints (default 20k)"
     )

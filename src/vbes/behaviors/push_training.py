@@ -22,15 +22,15 @@ import io
 import json
 import pickle
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import gymnasium as gym
 import numpy as np
 
-from vbes.behaviors.policies import GoalFeatures, algo_class
-from vbes.config import ConfigError, require, to_dict
+from vbes.behaviors.policies import GoalFeatures, algo_class, policy_class
+from vbes.config import ConfigError, from_dict, read_json, require, to_dict
 from vbes.files import atomic_write_bytes
 
 if TYPE_CHECKING:
@@ -64,8 +64,12 @@ class PushTrainConfig:
     n_sampled_goal: int = 4
     learning_starts: int = 2_000
     demonstrations: int = 300
-    """Successful episodes of the engineered pushers (per episode, the first of the
-    ``push-scripted`` library that succeeds) put in the replay buffer before learning."""
+    """Successful episodes put in the replay buffer before learning (per episode seed, the
+    first of the ``demonstrators`` that succeeds)."""
+    demonstrators: Literal["pushers", "warm-start+pushers"] = "pushers"
+    """Who demonstrates: the engineered pushers of ``push-scripted``, or the warm-start policy
+    first and then the pushers (an oracle over the library a specialist joins: where the
+    generalist already succeeds its own episodes are cloned, elsewhere the pushers')."""
     bc_alpha: float = 2.5
     """Weight of the RL term against the Q-filtered behavior-cloning term on the
     demonstrations (ddpg/td3 only; 0: no BC term)."""
@@ -76,6 +80,10 @@ class PushTrainConfig:
     flat: SB3's plain concatenation."""
     warm_start: str | None = None
     """Checkpoint (``.zip``) whose weights initialise the policy (a specialist from the generalist)."""
+    keep: Literal["last", "best"] = "last"
+    """Which policy the run ships as ``policy.zip``: the last, or the one of the evaluation
+    (``eval_every``; step 0 too when warm-starting) with the highest success on the subset,
+    for fine-tuning that peaks and then drifts."""
     torch_threads: int = 1
     checkpoint_every: int = 20_000
     eval_every: int = 20_000
@@ -96,6 +104,19 @@ class PushTrainConfig:
             self.bc_alpha,
         )
         require(self.features in ("goal", "flat"), "train.features", "goal or flat", self.features)
+        require(self.keep in ("last", "best"), "train.keep", "last or best", self.keep)
+        require(
+            self.demonstrators in ("pushers", "warm-start+pushers"),
+            "train.demonstrators",
+            "pushers or warm-start+pushers",
+            self.demonstrators,
+        )
+        require(
+            self.demonstrators == "pushers" or bool(self.warm_start),
+            "train.demonstrators",
+            "pushers when there is no warm_start",
+            self.demonstrators,
+        )
 
     @property
     def uses_bc(self) -> bool:
@@ -161,6 +182,22 @@ def check_spaces(model: Any, env: Any, path: str) -> None:
             raise ConfigError(f"{path}: {kind} {have} does not match the env's {want}")
 
 
+def warm_start_weights(path: str, algo: str, env: Any) -> dict[str, Any]:
+    """The policy weights of a training checkpoint (``checkpoint.zip``) or of a finished
+    run's ``policy.zip`` (the policy alone, as the zoo ships it), checked against the env."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        whole_model = "data" in z.namelist()  # SB3's model archives hold a JSON "data" entry
+    if whole_model:
+        model = algo_class(algo).load(path, env=env)
+        check_spaces(model, env, path)
+        return model.policy.state_dict()
+    policy = policy_class(algo).load(path, device="cpu")
+    check_spaces(policy, env, path)
+    return policy.state_dict()
+
+
 def evaluate_policy_success(model: Any, catalogue: Any, confs: list[Any], episodes: int, seed: int) -> float:
     env = _make_env(catalogue, confs)()
     wins = 0
@@ -176,29 +213,34 @@ def evaluate_policy_success(model: Any, catalogue: Any, confs: list[Any], episod
     return wins / max(episodes, 1)
 
 
-def collect_demonstrations(catalogue: Any, confs: list[Any], episodes: int, seed: int) -> list[list[dict]]:
-    """``episodes`` successful full-length episodes of the engineered pushers: for each
-    episode seed, the pushers of ``push-scripted`` are tried in turn on the same start and
-    goal, and the first success is kept (an oracle over the pushers)."""
+def collect_demonstrations(
+    catalogue: Any, confs: list[Any], episodes: int, seed: int, first: Any = None
+) -> list[list[dict]]:
+    """``episodes`` successful full-length episodes: for each episode seed, ``first`` (an SB3
+    model, if given) and then the pushers of ``push-scripted`` are tried in turn on the same
+    start and goal, and the first success is kept (an oracle over them)."""
     from vbes.behaviors.base import build_library
     from vbes.behaviors.push import scripted_push_library_spec
 
     pushers = build_library(scripted_push_library_spec())
+    demonstrators = ([first] if first is not None else []) + list(pushers)
     env = _make_env(catalogue, confs)()
     raw = env.unwrapped
     kept: list[list[dict]] = []
     k = 0
     while len(kept) < episodes:
         k += 1
-        if k > 4 * episodes:  # a subset the pushers rarely solve: make do with fewer
+        if k > 4 * episodes:  # a subset the demonstrators rarely solve: make do with fewer
             break
-        for pusher in pushers:
+        for demonstrator in demonstrators:
             obs, _ = env.reset(seed=seed + k)
-            pusher.reset(raw.abstract_state(), raw.config.control)
+            scripted = demonstrator is not first
+            if scripted:
+                demonstrator.reset(raw.abstract_state(), raw.config.control)
             steps: list[dict] = []
             done, info = False, {}
             while not done:
-                action = pusher.act(raw.abstract_state())
+                action = demonstrator.act(raw.abstract_state()) if scripted else demonstrator.predict(obs, True)[0]
                 next_obs, reward, term, trunc, info = env.step(action)
                 done = term or trunc
                 steps.append(dict(obs=obs, next_obs=next_obs, action=action, reward=reward, term=term, trunc=trunc))
@@ -294,19 +336,38 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
         if config.warm_start:
             if not Path(config.warm_start).is_file():
                 raise ConfigError(f"train.warm_start: {config.warm_start}: no such checkpoint")
-            source = algo.load(config.warm_start, env=env)
-            check_spaces(source, env, config.warm_start)
-            model.policy.load_state_dict(source.policy.state_dict())
+            model.policy.load_state_dict(warm_start_weights(config.warm_start, config.algo, env))
         demos = []
         if config.demonstrations:
-            demos = collect_demonstrations(catalogue, confs, config.demonstrations, config.seed * 1_000_003)
+            first = model if config.demonstrators == "warm-start+pushers" else None  # holds the warm start now
+            demos = collect_demonstrations(catalogue, confs, config.demonstrations, config.seed * 1_000_003, first)
             atomic_write_bytes(demo_path, pickle.dumps(demos))
             added = _add_demonstrations(model, demos, config.n_envs)
-            print(f"demonstrations: {len(demos)} successful pusher episodes, {added} transitions in the buffer")
+            print(f"demonstrations: {len(demos)} successful episodes ({config.demonstrators}), {added} transitions")
     if config.uses_bc and demos:
         model.set_demonstrations(*_demo_arrays(demos), alpha=config.bc_alpha, q_filter=config.q_filter)
     curve_path = out / "curve.csv"
     curve = list(csv.DictReader(curve_path.open())) if resumed and curve_path.exists() else []
+    best_path = out / "best_policy.zip"
+    best = max((float(r["success"]) for r in curve), default=-1.0)
+
+    def record(steps: int, success: float, rate: float | None) -> None:
+        """A curve row (written atomically) and, when keeping the best, its policy if better."""
+        nonlocal best
+        curve.append({"steps": steps, "success": success, "env_steps_per_s": None if rate is None else round(rate, 1)})
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=["steps", "success", "env_steps_per_s"])
+        w.writeheader()
+        w.writerows(curve)
+        atomic_write_bytes(curve_path, buf.getvalue().encode())
+        if config.keep == "best" and success > best:
+            best = success
+            model.policy.save(out / "best_policy.tmp.zip")
+            (out / "best_policy.tmp.zip").replace(best_path)
+
+    if config.keep == "best" and config.warm_start and not curve:  # the warm start is a candidate too
+        start_success = evaluate_policy_success(model, catalogue, confs, config.eval_episodes, 10_000)
+        record(model.num_timesteps, start_success, None)
 
     class Checkpoints(BaseCallback):
         def __init__(self) -> None:
@@ -322,12 +383,7 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
                 rate = (steps - self.s0) / max(time.perf_counter() - self.t0, 1e-9)
                 self.logger.record("eval/success_rate", success)
                 self.logger.record("time/env_steps_per_s", rate)
-                curve.append({"steps": steps, "success": success, "env_steps_per_s": round(rate, 1)})
-                buf = io.StringIO()
-                w = csv.DictWriter(buf, fieldnames=["steps", "success", "env_steps_per_s"])
-                w.writeheader()
-                w.writerows(curve)
-                atomic_write_bytes(curve_path, buf.getvalue().encode())
+                record(steps, success, rate)
             if steps % config.checkpoint_every < config.n_envs:
                 self.model.save(out / "checkpoint.tmp.zip")
                 (out / "checkpoint.tmp.zip").replace(ckpt)
@@ -349,7 +405,13 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
     seconds = time.perf_counter() - start
     model.save(out / "checkpoint.tmp.zip")
     (out / "checkpoint.tmp.zip").replace(ckpt)
-    model.policy.save(out / "policy.zip")  # the policy alone: what library behaviors load
+    kept = {"steps": model.num_timesteps, "policy": "last"}
+    if config.keep == "best" and best_path.is_file():
+        model.policy.load_state_dict(policy_class(config.algo).load(best_path, device="cpu").state_dict())
+        top = max(curve, key=lambda r: float(r["success"]))  # the first of the best: the one saved
+        kept = {"steps": int(top["steps"]), "policy": "best", "eval_success": float(top["success"])}
+    model.policy.save(out / "policy.tmp.zip")  # the policy alone: what library behaviors load
+    (out / "policy.tmp.zip").replace(out / "policy.zip")
     success = evaluate_policy_success(model, catalogue, confs, config.eval_episodes, 20_000)
     trained = model.num_timesteps - steps0
     summary = {
@@ -358,6 +420,7 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
         "steps": model.num_timesteps,
         "configurations": len(confs),
         "final_success": success,
+        "kept": kept,
         "eval_episodes": config.eval_episodes,
         "wall_s_this_run": round(seconds, 1),
         "env_steps_per_s": round(trained / seconds, 1) if seconds > 0 else None,
@@ -387,17 +450,45 @@ class PushLibraryPlan:
     """Specialists start from the generalist's weights (as the issue allows; it is recorded)."""
     workers: int = 1
     """Specialists trained at once, one process each (after the generalist)."""
+    generalist: str | None = None
+    """A finished generalist run folder (e.g. the zoo's) to keep instead of training one: the
+    specialists warm-start from its ``policy.zip`` and the spec lists it under its run name."""
+    focus: str | None = None
+    """A ``success.csv`` of ``vbes library evaluate`` on the training split with a
+    ``generalist`` column: specialists then cover only the (category, pose) groups where that
+    generalist fails at least once (a specialist where it is perfect cannot add anything)."""
+    specialist_overrides: dict[str, Any] = field(default_factory=dict)
+    """``PushTrainConfig`` fields set for every specialist on top of ``base`` (e.g. a lower
+    learning rate for fine-tuning, no Q-filter)."""
     base: PushTrainConfig = field(default_factory=PushTrainConfig)
     """Settings shared by every run (name, catalogue, subset and steps are set per run)."""
 
 
-def specialist_subsets(catalogue: Any, count: int) -> list[list[tuple[str, str]]]:
-    """Disjoint groups of (category, pose) covering the training configurations: one group
-    per (category, pose), the two smallest merged repeatedly until ``count`` remain."""
+def generalist_failures(success_csv: str | Path) -> set[tuple[str, str]]:
+    """The (category, pose) groups on which the ``generalist`` column of a library
+    evaluation has at least one failed episode."""
+    path = Path(success_csv)
+    if not path.is_file():
+        raise ConfigError(f"plan.focus: {path}: no such file (want a success.csv of vbes library evaluate)")
+    rows = list(csv.DictReader(path.open()))
+    if not rows or not {"category", "pose", "generalist"} <= set(rows[0]):
+        raise ConfigError(f"plan.focus: {path}: want columns category, pose and generalist")
+    return {(r["category"], r["pose"]) for r in rows if r["generalist"] != "1"}
+
+
+def specialist_subsets(
+    catalogue: Any, count: int, keep: set[tuple[str, str]] | None = None
+) -> list[list[tuple[str, str]]]:
+    """Disjoint groups of (category, pose) covering the training configurations (only those
+    in ``keep`` if given): one group per (category, pose), the two smallest merged repeatedly
+    until ``count`` remain."""
     sizes: dict[tuple[str, str], int] = {}
     for c in catalogue.configurations["train"]:
         key = (catalogue.category_of[c.object], c.pose)
-        sizes[key] = sizes.get(key, 0) + 1
+        if keep is None or key in keep:
+            sizes[key] = sizes.get(key, 0) + 1
+    if not sizes:
+        raise ConfigError("plan.focus: no training configuration of the catalogue is in a failed group")
     groups = [([k], n) for k, n in sorted(sizes.items())]
     while len(groups) > max(1, count):
         groups.sort(key=lambda g: (g[1], g[0]))
@@ -417,20 +508,28 @@ def plan_runs(plan: PushLibraryPlan) -> list[PushTrainConfig]:
     base = {k: tuple(v) if isinstance(v, list) else v for k, v in base.items()}
     runs = [PushTrainConfig(**{**base, "name": "generalist", "total_steps": plan.generalist_steps})]
     generalist_policy = str(Path(plan.base.out) / "generalist" / "checkpoint.zip")
-    for i, group in enumerate(specialist_subsets(catalogue, plan.specialists)):
+    if plan.generalist:
+        generalist_policy = str(Path(plan.generalist) / "policy.zip")
+        if not Path(generalist_policy).is_file():
+            raise ConfigError(f"plan.generalist: {generalist_policy}: no such policy")
+    keep = generalist_failures(plan.focus) if plan.focus else None
+    fixed = {"name", "groups", "categories", "poses", "catalogue", "out"}
+    overrides = dict(plan.specialist_overrides)
+    if fixed & set(overrides):
+        raise ConfigError(f"specialist_overrides: {sorted(fixed & set(overrides))} are set per run, not overridable")
+    for i, group in enumerate(specialist_subsets(catalogue, plan.specialists, keep)):
         label = "+".join(f"{c}-{p}" if p != "upright" else c for c, p in group)
-        runs.append(
-            PushTrainConfig(
-                **{
-                    **base,
-                    "name": f"specialist-{i:02d}-{label}",
-                    "groups": tuple(f"{c}/{p}" for c, p in group),
-                    "total_steps": plan.specialist_steps,
-                    "demonstrations": plan.specialist_demonstrations,
-                    "warm_start": generalist_policy if plan.warm_start else None,
-                }
-            )
-        )
+        fields = {
+            **base,
+            "name": f"specialist-{i:02d}-{label}",
+            "groups": tuple(f"{c}/{p}" for c, p in group),
+            "total_steps": plan.specialist_steps,
+            "demonstrations": plan.specialist_demonstrations,
+            "warm_start": generalist_policy if plan.warm_start else None,
+        }
+        run = from_dict(PushTrainConfig, {**to_dict(PushTrainConfig(**fields)), **overrides}, "specialist_overrides")
+        run.validate()
+        runs.append(run)
     return runs
 
 
@@ -441,7 +540,11 @@ def train_push_library(plan: PushLibraryPlan, progress: bool = True) -> LibraryS
     from vbes.behaviors.push import scripted_push_library_spec
 
     runs = plan_runs(plan)
-    print(json.dumps(train_push(runs[0], progress=progress)))  # the specialists start from it
+    if plan.generalist:
+        given = from_dict(PushTrainConfig, read_json(Path(plan.generalist) / "config.json"), plan.generalist)
+        runs[0] = replace(given, out=str(Path(plan.generalist).parent))
+    else:
+        print(json.dumps(train_push(runs[0], progress=progress)))  # the specialists start from it
     if plan.workers <= 1:
         for run in runs[1:]:
             print(json.dumps(train_push(run, progress=progress)))

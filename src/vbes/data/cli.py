@@ -127,7 +127,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "info",
         help="counts per category and behavior, success rates with 95%% intervals, size on disk",
         description="Summarise a store: what was collected (task, catalogue, library, plan), committed "
-        "scenes and trials, success rates with 95%% Wilson intervals overall, per category (with the "
+        "scenes and trials, success rates with 95% Wilson intervals overall, per category (with the "
         "oracle: any behavior succeeded) and per behavior, bytes on disk and per scene.",
     )
     inf.add_argument("path", help="store folder")

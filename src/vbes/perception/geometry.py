@@ -17,6 +17,8 @@ The ops the selector is built from:
 * :func:`fuse_views`: valid-mask weighted mean over any number of views.
 * :func:`project_grid`: sample a 3D grid along a query camera's rays at D depth planes.
 * :func:`crop`: trilinear resampling of a fixed-size box around a 3D centre.
+* :func:`image_crops`: per view, the square image window that a fixed-size ball around a 3D
+  centre covers, resampled to a fixed pixel size (the 2D-feature ablation's input).
 """
 
 from __future__ import annotations
@@ -371,3 +373,26 @@ def crop(
     """Trilinear crop of ``volume [B, C, Z, Y, X]`` (on ``grid``) to a fixed-size box around each
     of ``centers [B, 3]``: ``[B, C, *out]`` (zeros where the box leaves the grid)."""
     return grid.sample(volume, crop_points(centers, size, out))
+
+
+def image_crops(
+    images: Tensor, K: Tensor, world_T_cam: Tensor, centers: Tensor, size: float, out: int
+) -> tuple[Tensor, Tensor]:
+    """Bilinear crops ``[B, S, C, out, out]`` of ``images [B, S, C, H, W]``: in each view the
+    square window centred on the projection of ``centers [B, 3]`` whose side is what ``size``
+    metres span at the centre's depth (``fx * size / z`` pixels wide), so a crop shows the same
+    stretch of the scene from every distance. Also returns the centres' depths ``[B, S]``
+    (zeros outside the image)."""
+    b, s, c, h, w = images.shape
+    uvz = project(K, world_T_cam, centers[:, None, None, :].expand(b, s, 1, 3))[:, :, 0]  # B x S x 3
+    z = uvz[..., 2].clamp(min=1e-3)
+    half_u = 0.5 * K[..., 0, 0] * size / z  # pixels, B x S
+    half_v = 0.5 * K[..., 1, 1] * size / z
+    steps = (torch.arange(out, device=images.device, dtype=images.dtype) + 0.5) / out * 2.0 - 1.0  # -1..1
+    u = uvz[..., 0, None] + steps * half_u[..., None]  # B x S x out
+    v = uvz[..., 1, None] + steps * half_v[..., None]
+    gx = (u / w * 2.0 - 1.0)[:, :, None, :].expand(b, s, out, out)  # align_corners=False pixel frame
+    gy = (v / h * 2.0 - 1.0)[:, :, :, None].expand(b, s, out, out)
+    grid = torch.stack([gx, gy], dim=-1).reshape(b * s, out, out, 2)
+    crops = nnf.grid_sample(images.reshape(b * s, c, h, w), grid, mode="bilinear", align_corners=False)
+    return crops.reshape(b, s, c, out, out), uvz[..., 2]

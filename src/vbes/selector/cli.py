@@ -38,7 +38,10 @@ def _train_config(args: argparse.Namespace):
         "seed": args.seed,
         "device": args.device,
     }
-    config = from_dict(TrainConfig, deep_merge(base, {k: v for k, v in flags.items() if v is not None}), "train")
+    merged = deep_merge(base, {k: v for k, v in flags.items() if v is not None})
+    if getattr(args, "features", None):
+        merged = deep_merge(merged, {"model": {"features": args.features}})
+    config = from_dict(TrainConfig, merged, "train")
     config.validate()
     return config
 
@@ -136,6 +139,8 @@ def _cmd_selector_pictures(args: argparse.Namespace) -> int:
     items, data = _scene_items(args, args.scenes, checkpoint_config(load_checkpoint(path), path).views_per_scene)
     names, library = (data.behaviors, data.library) if data is not None else (None, None)
     net, config, _ = load_net(path, names, library)
+    if not net.has_3d:
+        raise ConfigError(f"{path}: a 2D-feature selector has no 3D grid, occupancy or view to picture")
     for path in write_pictures(net, config, items, Path(args.out)):
         print(f"picture: {path}")
     return 0
@@ -187,6 +192,13 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         choices=["joint", "pretrain", "keys"],
         default=None,
         help="joint: all losses (default); pretrain: self-supervised only, no labels; keys: frozen features",
+    )
+    tr.add_argument(
+        "--features",
+        choices=["grid3d", "crops2d"],
+        default=None,
+        help="grid3d: GRNN 3D features (default); crops2d: a 2D CNN on per-view crops around the projected box "
+        "centre (Table 1's 2D-feature ablation; mode joint, labels only)",
     )
     tr.add_argument("--init", default=None, help="warm-start from this checkpoint (new behaviors get new keys)")
     tr.add_argument("--steps", type=int, default=None, help="training steps in all (default: the preset's)")

@@ -17,6 +17,7 @@ from typing import Literal
 
 from vbes.config import ConfigError, require
 from vbes.perception.detector import DetectorConfig
+from vbes.perception.encoder2d import Crops2DConfig
 from vbes.perception.grnn import GridConfig, GRNNConfig
 from vbes.perception.heads import ViewConfig
 from vbes.sim.scene import SceneConfig
@@ -44,9 +45,17 @@ class ModelConfig:
     """Divides <F, kappa_i>; default sqrt(crop_cells^3), so initial logits are O(1)."""
     table_top_center: tuple[float, float, float] = field(default_factory=_table_top)
     """World point the grid is placed around (the scene's table-top centre)."""
+    features: Literal["grid3d", "crops2d"] = "grid3d"
+    """grid3d: the GRNN feature grid (the method); crops2d: a 2D CNN on per-view image crops
+    around the projected box centre, pooled over views (Table 1's 2D-feature ablation; no
+    occupancy, view or detector heads, so it trains on the labels alone, in mode joint)."""
+    crops2d: Crops2DConfig = field(default_factory=Crops2DConfig)
+    """The 2D encoder's shapes (used when ``features`` is crops2d)."""
 
     def validate(self, field_name: str = "model") -> None:
         f = field_name
+        require(self.features in ("grid3d", "crops2d"), f"{f}.features", "grid3d or crops2d", self.features)
+        self.crops2d.validate(f"{f}.crops2d")
         self.grid.validate(f"{f}.grid")
         self.grnn.validate(f"{f}.grnn")
         self.view.validate(f"{f}.view")
@@ -59,6 +68,8 @@ class ModelConfig:
 
     @property
     def key_length(self) -> int:
+        if self.features == "crops2d":
+            return self.crops2d.feature_dim
         return self.crop_cells**3 * self.grnn.feature_dim
 
 
@@ -107,6 +118,12 @@ class TrainConfig:
 
     def validate(self) -> None:
         self.model.validate()
+        require(
+            self.model.features == "grid3d" or self.mode == "joint",
+            "mode",
+            "joint for 2D features (there is no 3D network to pretrain or freeze)",
+            self.mode,
+        )
         require(self.input_views >= 1, "input_views", "an integer >= 1", self.input_views)
         require(self.target_views >= 1, "target_views", "an integer >= 1", self.target_views)
         require(self.batch_size >= 1, "batch_size", "an integer >= 1", self.batch_size)

@@ -84,7 +84,8 @@ class Selector:
         """Rank the behaviors for the object in ``views`` (a list of :class:`vbes.sim.View`, or a
         mapping with the item arrays rgb, depth, intrinsics, world_T_cam). Without ``box``
         (centre, half-extents) the object is found by the learned detector or, with
-        ``box_source="depth"``, by the classical box from depth (the detector if that finds none)."""
+        ``box_source="depth"``, by the classical box from depth (the detector if that finds none).
+        A 2D-feature network has no detector: it always takes the box from depth."""
         start = time.perf_counter()
         arrays = views_from_list(views) if not isinstance(views, Mapping) else views
         rgb, depth, K, pose = (np.asarray(arrays[k]) for k in ("rgb", "depth", "intrinsics", "world_T_cam"))
@@ -101,14 +102,17 @@ class Selector:
             source = "given"
         else:
             found = None
-            if box_source == "depth":
-                memory = self.net.grnn.memory
+            if box_source == "depth" or not self.net.has_3d:  # the 2D ablation has no detector
+                memory = self.net.memory
                 found = box_from_depth(batch.depth[0], batch.K[0], batch.world_T_cam[0], memory, self._table_z)
                 source = "depth"
-            if found is None:
+            if found is None and self.net.has_3d:
                 detections = decode(self.net.detector(scene.features), scene.grid, self.net.config.detector)[0]
                 found, source = detections, "detector"
-            center, half = found.center[0], found.half_extents[0]
+            if found is None:  # nothing above the table: score the table centre
+                center, half, source = np.asarray(self.net.config.table_top_center), np.zeros(3), "table"
+            else:
+                center, half = found.center[0], found.half_extents[0]
         at = torch.as_tensor(np.asarray(center), dtype=torch.float32, device=device)[None]
         probs = torch.sigmoid(self.net.score(scene, at))[0].cpu()
         order = torch.argsort(probs, descending=True).tolist()

@@ -12,6 +12,7 @@ from torch import Tensor, nn
 
 from vbes.config import ConfigError
 from vbes.perception.detector import DetectorHead, detector_loss
+from vbes.perception.encoder2d import CropEncoder2D
 from vbes.perception.geometry import crop, occupancy_target
 from vbes.perception.grnn import GRNN, SceneFeatures
 from vbes.perception.heads import OccupancyHead, ViewPredictionHead, balanced_bce, view_target
@@ -64,7 +65,8 @@ def _check_names(names: list[str], existing: list[str]) -> None:
 class Outputs:
     """What one forward pass of a batch produced (fields not computed are None)."""
 
-    scene: SceneFeatures
+    scene: SceneFeatures | ViewBatch
+    """The 3D features, or (2D features) the views themselves: crops are cut per object."""
     logits: Tensor | None = None
     occupancy: Tensor | None = None
     occupied: Tensor | None = None
@@ -80,8 +82,13 @@ class SelectorNet(nn.Module):
     def __init__(self, config: ModelConfig, behaviors: list[str]):
         super().__init__()
         self.config = config
-        memory = config.grid.voxel_grid(config.table_top_center)
-        self.grnn = GRNN(memory, config.grnn)
+        self.memory = config.grid.voxel_grid(config.table_top_center)
+        """The scene box (also where the classical box from depth is searched)."""
+        if config.features == "crops2d":
+            self.encoder2d = CropEncoder2D(config.crops2d, config.crop_size)
+            self.keys = BehaviorKeys(behaviors, (config.crops2d.feature_dim,), config.logit_scale or 1.0)
+            return
+        self.grnn = GRNN(self.memory, config.grnn)
         fd = config.grnn.feature_dim
         self.occupancy = OccupancyHead(fd)
         self.view = ViewPredictionHead(fd, config.view)
@@ -89,6 +96,12 @@ class SelectorNet(nn.Module):
         n = config.crop_cells
         scale = config.logit_scale or math.sqrt(n**3)
         self.keys = BehaviorKeys(behaviors, (fd, n, n, n), scale)
+
+    @property
+    def has_3d(self) -> bool:
+        """Whether the network lifts views into a 3D grid (with its occupancy, view and
+        detector heads); False for the 2D-feature ablation."""
+        return self.config.features == "grid3d"
 
     @property
     def behaviors(self) -> list[str]:
@@ -99,15 +112,21 @@ class SelectorNet(nn.Module):
         n, size = self.config.crop_cells, self.config.crop_size
         return (size, size, size), (n, n, n)
 
-    def encode(self, views: ViewBatch) -> SceneFeatures:
+    def encode(self, views: ViewBatch) -> SceneFeatures | ViewBatch:
+        """The 3D feature grid of the views (2D features: the views, cropped per object later)."""
+        if not self.has_3d:
+            return views
         return self.grnn(views.rgb, views.depth, views.K, views.world_T_cam)
 
-    def object_features(self, scene: SceneFeatures, centers: Tensor) -> Tensor:
-        """``F(I_v, o)``: the feature grid cropped around box centres ``[B, 3]``."""
+    def object_features(self, scene: SceneFeatures | ViewBatch, centers: Tensor) -> Tensor:
+        """``F(I_v, o)``: the feature grid cropped around box centres ``[B, 3]`` (2D: the pooled
+        CNN features of each view's crop around the projected centre)."""
+        if isinstance(scene, ViewBatch):
+            return self.encoder2d(scene.rgb, scene.depth, scene.K, scene.world_T_cam, centers)
         size, cells = self.crop_box
         return crop(scene.features, scene.grid, centers, size, cells)
 
-    def score(self, scene: SceneFeatures, centers: Tensor) -> Tensor:
+    def score(self, scene: SceneFeatures | ViewBatch, centers: Tensor) -> Tensor:
         """Behavior logits ``[B, K]`` of the objects at ``centers``."""
         return self.keys(self.object_features(scene, centers))
 
@@ -116,6 +135,8 @@ class SelectorNet(nn.Module):
 
     def forward_batch(self, batch: SceneBatch, mode: Mode = "joint") -> Outputs:
         """Everything the losses of ``mode`` (and the validation figures) need."""
+        if not self.has_3d:
+            return Outputs(batch.inputs, logits=self.score(batch.inputs, batch.box_center))
         if mode == "keys":
             with torch.no_grad():
                 scene = self.encode(batch.inputs)
@@ -147,7 +168,7 @@ def losses(net: SelectorNet, out: Outputs, batch: SceneBatch, weights: LossConfi
     """The loss terms present in ``out`` and their weighted sum ``total`` (eq. 4); the afford
     term only where the batch has labels."""
     terms: dict[str, Tensor] = {}
-    total = out.scene.features.new_zeros(())
+    total = batch.box_center.new_zeros(())
     if out.occupancy is not None:
         terms["occupancy"] = balanced_bce(out.occupancy, out.occupied, out.free)
         total = total + weights.occupancy * terms["occupancy"]
@@ -157,7 +178,7 @@ def losses(net: SelectorNet, out: Outputs, batch: SceneBatch, weights: LossConfi
     if out.logits is not None and batch.labels is not None and batch.label_mask is not None:
         terms["afford"] = afford_loss(out.logits, batch.labels, batch.label_mask)
         total = total + weights.lambda_afford * terms["afford"]
-    if out.detector is not None:
+    if out.detector is not None and isinstance(out.scene, SceneFeatures):
         grid = out.scene.grid
         terms["detector"] = detector_loss(
             out.detector, grid, batch.box_center, batch.box_half_extents, net.config.detector

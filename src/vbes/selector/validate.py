@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 
 from vbes.perception.detector import Boxes, box_from_depth, box_iou, decode
+from vbes.perception.grnn import SceneFeatures
 from vbes.perception.heads import occupancy_iou
 from vbes.selector.config import TrainConfig
 from vbes.selector.data import SceneBatch, SceneSource, collate, to_batch, view_batch
@@ -48,24 +49,25 @@ def _iou_with(found: Boxes, center: Tensor, half: Tensor) -> Tensor:
     return box_iou(torch.as_tensor(found.center), torch.as_tensor(found.half_extents), center[None], half[None])[:, 0]
 
 
-def _boxes(net: SelectorNet, out: Any, batch: SceneBatch, sums: dict, detections: dict) -> tuple[Tensor, Tensor]:
-    """IoU figures of the detector's best box and of the classical box from the input views;
-    their centres ``[B, 3]`` (the true centre where depth finds nothing)."""
-    boxes = decode(out.detector, out.scene.grid, net.config.detector)
+def _boxes(net: SelectorNet, out: Any, batch: SceneBatch, sums: dict, detections: dict) -> tuple[Tensor | None, Tensor]:
+    """IoU figures of the detector's best box (None without a detector) and of the classical
+    box from the input views; their centres ``[B, 3]`` (the true centre where depth finds nothing)."""
     inp = batch.inputs
+    boxes = decode(out.detector, out.scene.grid, net.config.detector) if out.detector is not None else None
     depth_center = []
-    for b, found in enumerate(boxes):
+    for b in range(len(batch.box_center)):
         center, half = batch.box_center[b], batch.box_half_extents[b]
-        iou = _iou_with(found, center, half)
-        sums["detector_iou"].append(float(iou[0]))
-        hit = (iou >= DETECTION_IOU).cpu().numpy()
-        detections["hits"] += list(hit & (np.cumsum(hit) == 1))
-        detections["scores"] += list(found.score)
-        classic = box_from_depth(inp.depth[b], inp.K[b], inp.world_T_cam[b], net.grnn.memory, _table_z(net))
+        if boxes is not None:
+            iou = _iou_with(boxes[b], center, half)
+            sums["detector_iou"].append(float(iou[0]))
+            hit = (iou >= DETECTION_IOU).cpu().numpy()
+            detections["hits"] += list(hit & (np.cumsum(hit) == 1))
+            detections["scores"] += list(boxes[b].score)
+        classic = box_from_depth(inp.depth[b], inp.K[b], inp.world_T_cam[b], net.memory, _table_z(net))
         sums["depth_box_iou"].append(0.0 if classic is None else float(_iou_with(classic, center, half)[0]))
         depth_center.append(center.cpu().numpy() if classic is None else classic.center[0])
     as_tensor = lambda a: torch.as_tensor(np.stack(a), dtype=torch.float32, device=inp.depth.device)  # noqa: E731
-    return as_tensor([b.center[0] for b in boxes]), as_tensor(depth_center)
+    return (None if boxes is None else as_tensor([b.center[0] for b in boxes])), as_tensor(depth_center)
 
 
 @torch.no_grad()
@@ -88,16 +90,18 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
         out = net.forward_batch(batch, "joint")
         for k, v in losses(net, out, batch, config.loss).items():
             sums[f"loss/{k}"].append(float(v))
-        sums["occupancy_iou"] += occupancy_iou(out.occupancy, out.occupied, out.free).tolist()
-        above = out.scene.grid.centers()[..., 2] > _table_z(net) + out.scene.grid.voxel_size[2]
-        sums["occupancy_iou_above_table"] += occupancy_iou(out.occupancy, out.occupied, out.free, above).tolist()
+        if isinstance(out.scene, SceneFeatures):
+            sums["occupancy_iou"] += occupancy_iou(out.occupancy, out.occupied, out.free).tolist()
+            above = out.scene.grid.centers()[..., 2] > _table_z(net) + out.scene.grid.voxel_size[2]
+            sums["occupancy_iou_above_table"] += occupancy_iou(out.occupancy, out.occupied, out.free, above).tolist()
         if out.view is not None:
             sums["view_l2"] += ((out.view - out.view_target) ** 2).flatten(1).mean(1).tolist()
         gt_c = batch.box_center
         det_center, depth_center = _boxes(net, out, batch, sums, detections)
         scene = out.scene
         probs["gt"].append(torch.sigmoid(out.logits).cpu().numpy())
-        probs["detected"].append(torch.sigmoid(net.score(scene, det_center)).cpu().numpy())
+        if det_center is not None:
+            probs["detected"].append(torch.sigmoid(net.score(scene, det_center)).cpu().numpy())
         probs["depth_box"].append(torch.sigmoid(net.score(scene, depth_center)).cpu().numpy())
         other = _other_views(collated, batch, config.input_views, rng)
         if other is not None:
@@ -108,7 +112,8 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
             masks.append(batch.label_mask.cpu().numpy())
     net.train(was_training)
     result: dict[str, Any] = {"scenes": n, **{k: float(np.mean(v)) for k, v in sums.items()}}
-    result["detector_ap25"] = average_precision(np.array(detections["scores"]), np.array(detections["hits"]), n)
+    if detections["scores"]:
+        result["detector_ap25"] = average_precision(np.array(detections["scores"]), np.array(detections["hits"]), n)
     result["view_invariance"] = float(np.mean(same)) if same else None
     if labels:
         y, m = np.concatenate(labels), np.concatenate(masks)
@@ -118,6 +123,8 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
         result["selection_scenes"] = sel.pop("scenes")
         result.update(sel)
         for source in ("detected", "depth_box"):
+            if not probs[source]:
+                continue
             alt = selection(np.concatenate(probs[source]), y, m, net.behaviors)
             result[f"selection_{source}"] = alt.get("selection")
     return result
