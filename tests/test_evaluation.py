@@ -245,6 +245,28 @@ def test_selector_policy_scores_views_and_reports_box_quality(run, tmp_path):
         SelectorPolicy(tmp_path / "ck.pt", ["x", "y", "z"], "gt", "wrong")
 
 
+def test_the_2d_ablation_runs_as_a_policy_from_its_own_checkpoint(run, tmp_path):
+    from dataclasses import replace
+
+    from vbes.evaluation.policies import PolicyContext, make_policy
+    from vbes.selector.checkpoint import save_checkpoint
+    from vbes.selector.config import preset
+    from vbes.selector.model import SelectorNet
+
+    r = load_rollouts(run)
+    config = preset("tiny")
+    config = replace(config, model=replace(config.model, features="crops2d"))
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "2d.pt", config, SelectorNet(config.model, r.behaviors), "push-3")
+    context = PolicyContext(r.behaviors, r.task, "push-3", checkpoints={"vbes-2d": tmp_path / "2d.pt"})
+    policy = make_policy("vbes-2d", context)
+    assert policy.name == "V-BEs w/ 2D features, box from depth"
+    assert {policy.choose(ep, "training") for ep in r.episodes} <= {0, 1, 2}
+    assert {p.box_source for p in [policy.selector.predict(r.episodes[0].views["training"])]} == {"depth"}
+    with pytest.raises(ConfigError, match=r"vbes-no-finetune needs its checkpoint \(--checkpoint vbes-no-finetune="):
+        make_policy("vbes-no-finetune", context)
+
+
 def test_pipeline_skips_a_stage_only_when_its_record_matches(tmp_path, capsys):
     calls = []
     pipe = Pipeline(tmp_path)
@@ -271,10 +293,13 @@ def test_evaluate_command_rejects_bad_input_on_one_line(tmp_path, capsys, librar
     assert main([*base, "--rig", "noequals"]) == 2
     assert main([*base, "--selector", str(tmp_path / "missing.pt")]) == 2
     assert main([*base, "--rig", 'far={"distance": -1}', "--max-configurations", "1"]) == 2
+    assert main([*base, "--checkpoint", "vbes-2d"]) == 2
+    assert main([*base, "--checkpoint", f"vbes-2d={tmp_path / 'none.pt'}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 4 and all(line.startswith("vbes: error: ") for line in err)
+    assert len(err) == 6 and all(line.startswith("vbes: error: ") for line in err)
     assert "--rig unseen" in err[0] and "NAME=JSON" in err[1] and "missing.pt" in err[2]
     assert "evaluate.rigs.far" in err[3] and "distance" in err[3]
+    assert "--checkpoint 'vbes-2d': expected NAME=PATH" in err[4] and "checkpoint vbes-2d: no checkpoint" in err[5]
     assert not (tmp_path / "o").exists()
 
 

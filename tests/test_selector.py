@@ -379,8 +379,7 @@ def test_lifted_simulator_views_agree_with_the_simulator(scenes):
 
 def tiny_2d(**changes):
     config = tiny(**changes)
-    model = replace(config.model, features="crops2d", crops2d=replace(config.model.crops2d, image=16, channels=(8, 16)))
-    return replace(config, model=model)
+    return replace(config, model=replace(config.model, features="crops2d"))
 
 
 def test_image_crops_centre_on_the_projected_point_and_span_the_metric_size():
@@ -411,7 +410,7 @@ def test_the_2d_ablation_trains_on_labels_alone_and_pools_views_in_any_order(sce
     config = tiny_2d(steps=30, val_every=15, checkpoint_every=15, lr=3e-3)
     torch.manual_seed(0)
     net = SelectorNet(config.model, scenes.behaviors)
-    assert not net.has_3d and not hasattr(net, "grnn") and net.keys.keys.shape == (len(scenes.behaviors), 128)
+    assert not net.has_3d and not hasattr(net, "grnn") and net.keys.keys.shape == (len(scenes.behaviors), 64)
     batch = batch_of(scenes, config)
     out = net.forward_batch(batch)
     assert out.occupancy is None and out.view is None and out.detector is None
@@ -439,3 +438,23 @@ def test_the_2d_ablation_refuses_modes_that_need_a_3d_network():
             tiny_2d(mode=mode).validate()
     with pytest.raises(ConfigError, match=r"model\.features: expected grid3d or crops2d"):
         replace(tiny(), model=replace(tiny().model, features="voxels")).validate()
+
+
+def test_the_reproduce_ablations_train_2d_and_frozen_pretrained_3d_features(scenes, tmp_path):
+    """The baselines stage's runs: a 2D-feature selector, and keys learned on a 3D network that
+    was pretrained without labels and stays exactly as pretrained."""
+    from vbes.reproduce import ablation_runs
+
+    runs = ablation_runs(tiny(steps=4, val_every=2, checkpoint_every=2), tmp_path)
+    assert [(r.config.mode, r.config.model.features, r.policy) for r in runs] == [
+        ("joint", "crops2d", "vbes-2d"),
+        ("pretrain", "grid3d", None),
+        ("keys", "grid3d", "vbes-no-finetune"),
+    ]
+    summaries = [train_selector(r.config, scenes, r.out, init=r.init, progress=False) for r in runs]
+    assert summaries[2]["trainable"] == len(scenes.behaviors) * tiny().model.key_length
+    assert summaries[0]["parameters"] == summaries[0]["trainable"] > 0  # 2D: everything learns
+    pretrained, _, _ = load_net(runs[1].out / "best.pt")
+    frozen, _, _ = load_net(runs[2].out / "best.pt")
+    pre, post = pretrained.state_dict(), frozen.state_dict()
+    assert all(torch.equal(pre[k], post[k]) for k in pre if not k.startswith("keys."))

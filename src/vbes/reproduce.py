@@ -3,11 +3,12 @@
 Stages, in order: objects (the catalogue, validated in simulation) -> library (the behavior
 spec; push uses the model zoo's trained policies) -> collection (the training scene store)
 -> selector (GRNN features, detector and behavior keys, validated on a held-out share of the
-*training* objects, so the test objects stay unseen until the evaluation) -> baselines (none
-are registered yet) -> evaluation (rollouts on the test objects from the training rig and an
-unseen rig) -> report. Each stage writes ``stages/<name>.json`` with the digest of its config
-and inputs; a rerun skips a stage whose record matches and whose outputs exist, and the
-collection, selector training and rollouts resume inside a stage after an interruption.
+*training* objects, so the test objects stay unseen until the evaluation) -> baselines (the
+selector ablations of Table 1 on the same data: 2D features; no fine-tuning) -> evaluation
+(rollouts on the test objects from the training rig and an unseen rig) -> report. Each stage
+writes ``stages/<name>.json`` with the digest of its config and inputs; a rerun skips a stage
+whose record matches and whose outputs exist, and the collection, selector training and
+rollouts resume inside a stage after an interruption.
 """
 
 from __future__ import annotations
@@ -31,24 +32,69 @@ class Scale:
 
     catalogue: str
     library: str
-    behaviors_per_scene: int
+    behaviors_per_scene: int | None
+    """Behaviors tried per training scene (None: all of them)."""
     scenes_per_configuration: int
     selector_preset: str
     selector: dict[str, Any] = field(default_factory=dict)
     """TrainConfig fields over the preset."""
     episodes_per_configuration: int = 3
     max_test_configurations: int | None = None
+    ablations: dict[str, Any] = field(default_factory=dict)
+    """TrainConfig fields over the selector's for the ablation runs of the baselines stage."""
 
+
+#: Each ablation run of the small scale stops after 15 minutes (the selector's limit is 30).
+SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 15.0}
 
 #: tiny fits `make demo` (minutes on 2 cores); small is the CPU reference; paper needs a GPU.
 SCALES: dict[tuple[str, str], Scale] = {
-    ("grasp", "tiny"): Scale("grasp-tiny", "grasp-30", 10, 2, "tiny", {"steps": 300, "val_every": 100}, 2),
-    ("grasp", "small"): Scale("grasp-small", "grasp-30", 10, 3, "small", {}, 3),
+    ("grasp", "tiny"): Scale(
+        "grasp-tiny", "grasp-30", 10, 2, "tiny", {"steps": 300, "val_every": 100}, 2, ablations={"steps": 100}
+    ),
+    ("grasp", "small"): Scale("grasp-small", "grasp-30", 10, 3, "small", {}, 3, ablations=SMALL_ABLATIONS),
     ("grasp", "paper"): Scale("grasp-paper", "grasp-30", 10, 3, "paper", {}, 3),
-    ("push", "tiny"): Scale("push-tiny", "push-zoo", 5, 2, "tiny", {"steps": 300, "val_every": 100}, 2),
-    ("push", "small"): Scale("push-small", "push-zoo", 5, 2, "small", {}, 3),
+    ("push", "tiny"): Scale(
+        "push-tiny", "push-zoo", 5, 2, "tiny", {"steps": 300, "val_every": 100}, 2, ablations={"steps": 100}
+    ),
+    # every push behavior on 4 scenes per configuration: 5 random ones on 2 gave AUC 0.66 (BENCHMARKS.md)
+    ("push", "small"): Scale("push-small", "push-zoo", None, 4, "small", {}, 3, ablations=SMALL_ABLATIONS),
     ("push", "paper"): Scale("push-paper", "push-zoo", 5, 3, "paper", {}, 3),
 }
+
+
+#: The rows of each task's table before the ablations (then the oracle).
+TABLE_POLICIES: dict[str, tuple[str, ...]] = {
+    "grasp": ("random", "best-single", "vbes", "vbes-depth-box", "vbes-gt-box"),
+    "push": ("random", "best-single", "abstract-3d", "vbes", "vbes-depth-box", "vbes-gt-box"),
+}
+
+
+@dataclass
+class AblationRun:
+    """One selector training of the baselines stage."""
+
+    config: Any
+    out: Path
+    init: Path | None = None
+    policy: str | None = None
+    """The evaluation policy this run's best.pt serves (None: an intermediate run)."""
+
+
+def ablation_runs(config: Any, folder: Path) -> list[AblationRun]:
+    """Table 1's selector ablations on the selector's data and budget: 2D features (a 2D CNN on
+    per-view crops, trained on the labels), and no fine-tuning (the 3D network pretrained by
+    occupancy and view prediction alone, then frozen while only the keys learn the labels)."""
+    crops = dataclasses.replace(config, model=dataclasses.replace(config.model, features="crops2d"), mode="joint")
+    pretrain = dataclasses.replace(config, mode="pretrain")
+    keys = dataclasses.replace(config, mode="keys")
+    return [
+        AblationRun(crops, folder / "selector-2d", policy="vbes-2d"),
+        AblationRun(pretrain, folder / "selector-pretrain"),
+        AblationRun(
+            keys, folder / "selector-keys", init=folder / "selector-pretrain" / "best.pt", policy="vbes-no-finetune"
+        ),
+    ]
 
 
 def _digest(value: Any) -> str:
@@ -156,7 +202,29 @@ def reproduce(
     selector_inputs = {"train": to_dict(train_config), "data": pipe.records["collection"]["digest"]}
     pipe.stage("selector", selector_inputs, [selector_dir / "best.pt"], selector)
 
-    pipe.stage("baselines", {"registered": []}, [], lambda: {"note": "no baselines are registered yet"})
+    ablation_config = from_dict(TrainConfig, deep_merge(to_dict(train_config), s.ablations), "ablations")
+    runs = ablation_runs(ablation_config, out / "baselines")
+
+    def baselines() -> dict[str, Any]:
+        from vbes.selector.data import open_data
+        from vbes.selector.train import train_selector
+
+        data = open_data(str(store), train_config.views_per_scene, train_config.val_fraction, train_config.seed)
+        result = {}
+        for run in runs:
+            summary = train_selector(run.config, data, run.out, init=run.init, progress=progress)
+            best = (summary.get("best") or {}).get("metrics", {})
+            result[run.out.name] = {
+                "parameters": summary["parameters"],
+                "trainable": summary["trainable"],
+                "elapsed_s": summary["elapsed_s"],
+                **{k: best.get(k) for k in ("selection", "auc", "loss/total")},
+            }
+        return result
+
+    baseline_inputs = {"runs": [to_dict(r.config) for r in runs], "data": pipe.records["collection"]["digest"]}
+    pipe.stage("baselines", baseline_inputs, [r.out / "best.pt" for r in runs], baselines)
+    checkpoints = {r.policy: r.out / "best.pt" for r in runs if r.policy}
 
     eval_config = EvalConfig(
         catalogue=s.catalogue,
@@ -174,14 +242,20 @@ def reproduce(
             report_dir,
             selector=selector_dir / "best.pt",
             train_data=store,
+            policies=[*TABLE_POLICIES[task], *checkpoints, "oracle"],
             workers=workers,
             backend=backend,
             ray_address=ray_address,
             progress=progress,
+            checkpoints=checkpoints,
         )
         return {"targets": summary["targets"], "table": str(report_dir / "table.md")}
 
-    eval_inputs = {"evaluate": to_dict(eval_config), "selector": pipe.records["selector"]["digest"]}
+    eval_inputs = {
+        "evaluate": to_dict(eval_config),
+        "selector": pipe.records["selector"]["digest"],
+        "baselines": pipe.records["baselines"]["digest"],
+    }
     pipe.stage("evaluation", eval_inputs, [report_dir / "index.html", report_dir / "summary.json"], evaluation)
     summary = json.loads((report_dir / "summary.json").read_text())
     return summary, report_dir

@@ -116,6 +116,8 @@ def add(
         "catalogue": config["catalogue"],
         "subset": {k: config[k] for k in ("categories", "poses", "groups")},
         "steps": read_json(run_dir / "summary.json").get("steps"),
+        "kept": read_json(run_dir / "summary.json").get("kept", {"policy": "last"}),
+        "warm_start": config.get("warm_start"),
         "success_on_training_configurations": {**rate.as_dict(), "seeds": seeds},
         "command": retrain_command(name, task),
         "vbes_commit": _commit(),

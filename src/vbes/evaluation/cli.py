@@ -33,6 +33,17 @@ def _rigs(specs: list[str] | None) -> dict[str, dict] | None:
     return out
 
 
+def _checkpoints(specs: list[str] | None) -> dict[str, str]:
+    """``NAME=PATH`` -> the model file of policy NAME."""
+    out = {}
+    for spec in specs or []:
+        name, sep, value = spec.partition("=")
+        if not sep or not name or not value:
+            raise ConfigError(f"--checkpoint {spec!r}: expected NAME=PATH, e.g. vbes-2d=runs/selector-2d/best.pt")
+        out[name] = value
+    return out
+
+
 def _plugins(modules: list[str] | None) -> None:
     for module in modules or []:
         try:
@@ -82,6 +93,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         ray_address=args.ray_address,
         samples=args.samples,
         progress=not args.no_progress,
+        checkpoints=_checkpoints(args.checkpoint),
     )
     print_summary(summary, out)
     return 0
@@ -139,6 +151,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "and one with azimuths offset by 18 degrees at 0.6 m)",
     )
     ev.add_argument("--selector", default=None, help="trained selector checkpoint (best.pt)")
+    ev.add_argument(
+        "--checkpoint",
+        action="append",
+        metavar="NAME=PATH",
+        help="the model of policy NAME, e.g. vbes-2d=runs/selector-2d/best.pt (repeatable; the ablations)",
+    )
     ev.add_argument("--train-data", default=None, help="training scene store (picks the best single behavior)")
     ev.add_argument(
         "--policies",

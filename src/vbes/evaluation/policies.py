@@ -45,6 +45,8 @@ class PolicyContext:
     """Trained selector checkpoint (best.pt)."""
     training_success: dict[str, float] | None = None
     """Success per behavior on the training data (picks best-single)."""
+    checkpoints: dict[str, Path] = field(default_factory=dict)
+    """Further trained models by policy name (the ablations: ``vbes-2d``, ``vbes-no-finetune``)."""
 
 
 Factory = Callable[[PolicyContext], Policy]
@@ -152,6 +154,15 @@ def _best_single(context: PolicyContext) -> Policy:
     return FixedPolicy(index, f"Best single behavior ({context.behaviors[index]})")
 
 
+@register_policy("abstract-3d")
+def _abstract_3d(context: PolicyContext) -> Policy:
+    """Table 1's "Abstract 3D": one policy on the GT box and gripper state for every object,
+    i.e. the push generalist (DDPG/TD3 + HER on all training objects), a library member."""
+    if "generalist" not in context.behaviors:
+        raise ConfigError(f"abstract-3d: library {context.library} has no behavior named 'generalist'")
+    return FixedPolicy(context.behaviors.index("generalist"), "Abstract 3D (the generalist)")
+
+
 @register_policy("oracle")
 def _oracle(context: PolicyContext) -> Policy:
     return OraclePolicy(_prior(context))
@@ -169,6 +180,22 @@ def _selector(box: str, label: str) -> Factory:
 register_policy("vbes")(_selector("detector", "V-BEs (ours)"))
 register_policy("vbes-gt-box")(_selector("gt", "V-BEs, ground-truth box"))
 register_policy("vbes-depth-box")(_selector("depth", "V-BEs, box from depth"))
+
+
+def _ablation(name: str, label: str) -> Factory:
+    """A selector ablation with its own checkpoint; box from depth, as the row it is compared
+    with (``vbes-depth-box``), since the ablations train no detector."""
+
+    def make(context: PolicyContext) -> Policy:
+        if name not in context.checkpoints:
+            raise ConfigError(f"policies: {name} needs its checkpoint (--checkpoint {name}=best.pt)")
+        return SelectorPolicy(context.checkpoints[name], context.behaviors, "depth", label)
+
+    return make
+
+
+register_policy("vbes-2d")(_ablation("vbes-2d", "V-BEs w/ 2D features, box from depth"))
+register_policy("vbes-no-finetune")(_ablation("vbes-no-finetune", "V-BEs w/o fine-tuning, box from depth"))
 
 #: What ``vbes evaluate`` runs unless told otherwise (those whose inputs are given).
 DEFAULT_POLICIES = ("random", "best-single", "vbes", "vbes-gt-box", "oracle")

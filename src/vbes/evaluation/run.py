@@ -36,12 +36,18 @@ def evaluate(
     ray_address: str | None = None,
     samples: int = 4,
     progress: bool = True,
+    checkpoints: dict[str, str | os.PathLike] | None = None,
 ) -> dict[str, Any]:
-    """Rollouts (resumed if present), then the policies, then the report under ``out``."""
+    """Rollouts (resumed if present), then the policies, then the report under ``out``;
+    ``checkpoints`` names further models by policy (the selector ablations)."""
     start = time.perf_counter()
     out = Path(out)
     if selector is not None and not Path(selector).is_file():
         raise ConfigError(f"selector: no checkpoint at {selector}")
+    checkpoints = {k: Path(v) for k, v in (checkpoints or {}).items()}
+    for name, path in checkpoints.items():
+        if not path.is_file():
+            raise ConfigError(f"checkpoint {name}: no checkpoint at {path}")
     rollouts = run_rollouts(config, out, workers, backend, ray_address, progress)
     rollout_s = time.perf_counter() - start
     behaviors = rollouts.behaviors
@@ -53,6 +59,7 @@ def evaluate(
         seed=config.seed,
         selector=Path(selector) if selector is not None else None,
         training_success=success,
+        checkpoints=checkpoints,
     )
     if policies is None:
         policies = [
@@ -66,6 +73,7 @@ def evaluate(
     run_info = {
         "config": to_dict(config),
         "selector": str(selector) if selector else None,
+        "checkpoints": {k: str(v) for k, v in checkpoints.items()},
         "train_data": str(train_data) if train_data else None,
         "policies": policies,
         "backend": backend,

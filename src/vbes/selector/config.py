@@ -167,9 +167,13 @@ def _model(
     crop_cells: int,
     up_levels: Literal[2, 3] = 3,
     fusion: Literal["features", "input"] = "input",
+    crops2d: Crops2DConfig | None = None,
 ) -> ModelConfig:
-    """A model whose head widths follow the feature width; ``view`` = (image side, depth planes)."""
+    """A model whose head widths follow the feature width; ``view`` = (image side, depth planes);
+    ``crops2d`` is the 2D ablation's encoder at this scale (sized to about the 3D network's
+    parameter count where that is practical, as the paper did)."""
     return ModelConfig(
+        crops2d=crops2d or Crops2DConfig(),
         grid=grid,
         grnn=GRNNConfig(channels=channels, feature_dim=feature_dim, up_levels=up_levels, fusion=fusion),
         view=ViewConfig(size=(view[0], view[0]), planes=view[1], hidden=2 * feature_dim),
@@ -179,12 +183,14 @@ def _model(
 
 
 def tiny() -> TrainConfig:
-    model = _model(GridConfig(shape=(8, 16, 16)), (8, 16, 16), 8, (16, 8), crop_cells=4)
+    crops2d = Crops2DConfig(image=16, channels=(8, 16), feature_dim=64)
+    model = _model(GridConfig(shape=(8, 16, 16)), (8, 16, 16), 8, (16, 8), crop_cells=4, crops2d=crops2d)
     return TrainConfig("tiny", model, input_views=2, target_views=4, steps=20, val_every=10, checkpoint_every=10)
 
 
 def small() -> TrainConfig:
-    model = _model(GridConfig(shape=(16, 32, 32)), (16, 32, 64), 16, (32, 16), crop_cells=8)
+    crops2d = Crops2DConfig(image=32, channels=(32, 64, 128), feature_dim=256)
+    model = _model(GridConfig(shape=(16, 32, 32)), (16, 32, 64), 16, (32, 16), crop_cells=8, crops2d=crops2d)
     return TrainConfig(
         "small", model, input_views=3, target_views=8, steps=6000, time_limit_min=30.0, val_every=500, val_scenes=120
     )
@@ -192,7 +198,8 @@ def small() -> TrainConfig:
 
 def paper() -> TrainConfig:
     grid = GridConfig(extent=(1.0, 1.0, 1.0), offset=(0.0, 0.0, 0.0), shape=(64, 64, 64))
-    model = _model(grid, (32, 64, 128), 64, (64, 32), crop_cells=16, up_levels=2, fusion="features")
+    crops2d = Crops2DConfig(image=64, channels=(32, 64, 128, 256), feature_dim=1024)
+    model = _model(grid, (32, 64, 128), 64, (64, 32), crop_cells=16, up_levels=2, fusion="features", crops2d=crops2d)
     steps = {"steps": 40_000, "val_every": 2000, "checkpoint_every": 1000}
     return TrainConfig("paper", model, input_views=5, target_views=30, device="cuda", **steps)
 

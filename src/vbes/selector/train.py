@@ -180,6 +180,7 @@ def train_selector(
         "train_scenes": len(data.train),
         "val_scenes": len(data.val),
         "parameters": sum(p.numel() for p in run.net.parameters()),
+        "trainable": sum(p.numel() for p in run.net.trainable(config.mode)),
         "key_length": config.model.key_length,
         "steps": run.step,
         "stopped_by": stopped,
