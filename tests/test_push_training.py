@@ -273,7 +273,7 @@ def test_specialists_around_a_given_generalist_focus_on_its_failures(tiny_run, t
     rows = ["configuration,category,pose,generalist", "0,can,upright,1", "1,can,upright,0", "2,bowl,upright,1"]
     focus.write_text("\n".join(rows) + "\n")
     base = PushTrainConfig(**TINY, checkpoint_every=10**9, eval_every=60, eval_episodes=1, out=str(tmp_path / "lib"))
-    overrides = {"q_filter": False, "demonstrators": "warm-start+pushers", "keep": "best", "learning_rate": 3e-4}
+    overrides = {"q_filter": False, "demonstrators": "warm-start+scripted", "keep": "best", "learning_rate": 3e-4}
     plan = PushLibraryPlan(
         catalogue="push-tiny",
         specialists=8,
@@ -323,4 +323,32 @@ def test_specialist_plan_inputs_fail_with_one_line(tmp_path):
         with pytest.raises(ConfigError, match=message):
             plan_runs(PushLibraryPlan(catalogue="push-tiny", specialists=2, **fields))
     with pytest.raises(ConfigError, match=r"train\.demonstrators: expected pushers when there is no warm_start"):
-        PushTrainConfig(demonstrators="warm-start+pushers").validate()
+        PushTrainConfig(demonstrators="warm-start+scripted").validate()
+
+
+def test_the_grasp_abstract_3d_baseline_trains_from_grasp_controller_demonstrations(tmp_path):
+    """task=grasp: the same recipe in the grasp env (7-D actions), demonstrated by grasp-30."""
+    import pickle
+
+    config = PushTrainConfig(
+        **{**TINY, "demonstrations": 2},
+        name="abstract-3d",
+        task="grasp",
+        catalogue="grasp-tiny",
+        total_steps=200,
+        checkpoint_every=200,
+        eval_every=200,
+        eval_episodes=1,
+        out=str(tmp_path),
+    )
+    summary = train_push(config, progress=False)
+    assert summary["steps"] == 200
+    demos = pickle.loads((tmp_path / "abstract-3d" / "demonstrations.pkl").read_bytes())
+    assert len(demos) == 2 and all(ep[-1]["action"].shape == (7,) for ep in demos)
+    checkpoint = str(tmp_path / "abstract-3d" / "policy.zip")
+    policy = make_behavior(BehaviorSpec("a3d", "sb3-policy", {"checkpoint": checkpoint}))
+    env = gym.make(ENV_IDS["grasp"])
+    assert run_episode(env, policy, seed=0, options={"object": 0}).steps > 0
+    env.close()
+    with pytest.raises(ConfigError, match=r"train\.task: expected push or grasp"):
+        PushTrainConfig(task="pour").validate()

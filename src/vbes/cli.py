@@ -472,6 +472,12 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--catalogue", default=None, help="object catalogue (default: push-small)")
     tp.add_argument("--categories", nargs="+", default=None, help="train only on these categories")
     tp.add_argument("--poses", nargs="+", default=None, choices=["upright", "side"], help="initial poses")
+    tp.add_argument(
+        "--task",
+        choices=["push", "grasp"],
+        default=None,
+        help="push (default) or grasp: Table 1's Abstract 3D grasp baseline, demonstrated by the grasp-30 controllers",
+    )
     tp.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default=None, help="algorithm (default: td3)")
     tp.add_argument("--total-steps", dest="total_steps", type=int, default=None, help="env steps in all")
     tp.add_argument("--n-envs", dest="n_envs", type=int, default=None, help="envs stepped together (default: 4)")

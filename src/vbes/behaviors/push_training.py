@@ -40,6 +40,10 @@ if TYPE_CHECKING:
 @dataclass
 class PushTrainConfig:
     name: str = "generalist"
+    task: Literal["push", "grasp"] = "push"
+    """push: the push library's policies; grasp: Table 1's "Abstract 3D" grasp baseline (one
+    policy for every object, on the box and gripper state, with the grasp controllers'
+    successes as demonstrations, as the paper did)."""
     catalogue: str = "push-small"
     categories: tuple[str, ...] = ()
     """Only training configurations of these categories (empty: all)."""
@@ -66,10 +70,11 @@ class PushTrainConfig:
     demonstrations: int = 300
     """Successful episodes put in the replay buffer before learning (per episode seed, the
     first of the ``demonstrators`` that succeeds)."""
-    demonstrators: Literal["pushers", "warm-start+pushers"] = "pushers"
-    """Who demonstrates: the engineered pushers of ``push-scripted``, or the warm-start policy
-    first and then the pushers (an oracle over the library a specialist joins: where the
-    generalist already succeeds its own episodes are cloned, elsewhere the pushers')."""
+    demonstrators: Literal["scripted", "warm-start+scripted"] = "scripted"
+    """Who demonstrates: the task's engineered behaviors (the pushers of ``push-scripted``;
+    for grasp the ``grasp-30`` controllers), or the warm-start policy first and then those (an
+    oracle over the library a specialist joins: where the generalist already succeeds its own
+    episodes are cloned, elsewhere the pushers')."""
     bc_alpha: float = 2.5
     """Weight of the RL term against the Q-filtered behavior-cloning term on the
     demonstrations (ddpg/td3 only; 0: no BC term)."""
@@ -105,16 +110,17 @@ class PushTrainConfig:
         )
         require(self.features in ("goal", "flat"), "train.features", "goal or flat", self.features)
         require(self.keep in ("last", "best"), "train.keep", "last or best", self.keep)
+        require(self.task in ("push", "grasp"), "train.task", "push or grasp", self.task)
         require(
-            self.demonstrators in ("pushers", "warm-start+pushers"),
+            self.demonstrators in ("scripted", "warm-start+scripted"),
             "train.demonstrators",
-            "pushers or warm-start+pushers",
+            "scripted or warm-start+scripted",
             self.demonstrators,
         )
         require(
-            self.demonstrators == "pushers" or bool(self.warm_start),
+            self.demonstrators == "scripted" or bool(self.warm_start),
             "train.demonstrators",
-            "pushers when there is no warm_start",
+            "scripted when there is no warm_start",
             self.demonstrators,
         )
 
@@ -168,10 +174,18 @@ def subset_configurations(config: PushTrainConfig) -> tuple[Any, list[Any]]:
     return catalogue, confs
 
 
-def _make_env(catalogue: Any, confs: list[Any]):
+def _make_env(catalogue: Any, confs: list[Any], task: str = "push"):
     from vbes.sim import ENV_IDS
 
-    return lambda: ConfigurationSampler(gym.make(ENV_IDS["push"]), catalogue, confs)
+    return lambda: ConfigurationSampler(gym.make(ENV_IDS[task]), catalogue, confs)
+
+
+def scripted_library(task: str) -> Any:
+    """The engineered behaviors that demonstrate for ``task``."""
+    from vbes.behaviors.grasp import grasp_library_spec
+    from vbes.behaviors.push import scripted_push_library_spec
+
+    return scripted_push_library_spec() if task == "push" else grasp_library_spec()
 
 
 def check_spaces(model: Any, env: Any, path: str) -> None:
@@ -198,8 +212,10 @@ def warm_start_weights(path: str, algo: str, env: Any) -> dict[str, Any]:
     return policy.state_dict()
 
 
-def evaluate_policy_success(model: Any, catalogue: Any, confs: list[Any], episodes: int, seed: int) -> float:
-    env = _make_env(catalogue, confs)()
+def evaluate_policy_success(
+    model: Any, catalogue: Any, confs: list[Any], episodes: int, seed: int, task: str = "push"
+) -> float:
+    env = _make_env(catalogue, confs, task)()
     wins = 0
     for k in range(episodes):
         obs, _ = env.reset(seed=seed + k)
@@ -214,17 +230,15 @@ def evaluate_policy_success(model: Any, catalogue: Any, confs: list[Any], episod
 
 
 def collect_demonstrations(
-    catalogue: Any, confs: list[Any], episodes: int, seed: int, first: Any = None
+    catalogue: Any, confs: list[Any], episodes: int, seed: int, first: Any = None, task: str = "push"
 ) -> list[list[dict]]:
     """``episodes`` successful full-length episodes: for each episode seed, ``first`` (an SB3
-    model, if given) and then the pushers of ``push-scripted`` are tried in turn on the same
-    start and goal, and the first success is kept (an oracle over them)."""
+    model, if given) and then the task's engineered behaviors (:func:`scripted_library`) are
+    tried in turn on the same start and goal, and the first success is kept (an oracle over them)."""
     from vbes.behaviors.base import build_library
-    from vbes.behaviors.push import scripted_push_library_spec
 
-    pushers = build_library(scripted_push_library_spec())
-    demonstrators = ([first] if first is not None else []) + list(pushers)
-    env = _make_env(catalogue, confs)()
+    demonstrators = ([first] if first is not None else []) + list(build_library(scripted_library(task)))
+    env = _make_env(catalogue, confs, task)()
     raw = env.unwrapped
     kept: list[list[dict]] = []
     k = 0
@@ -295,7 +309,7 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out / "config.json", json.dumps(to_dict(config), indent=1).encode())
     catalogue, confs = subset_configurations(config)
-    env = DummyVecEnv([_make_env(catalogue, confs)] * config.n_envs)
+    env = DummyVecEnv([_make_env(catalogue, confs, config.task)] * config.n_envs)
     env.seed(config.seed)
     algo = algo_class(config.algo, bc=config.uses_bc)
     ckpt, buffer = out / "checkpoint.zip", out / "replay_buffer.pkl"
@@ -339,8 +353,9 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
             model.policy.load_state_dict(warm_start_weights(config.warm_start, config.algo, env))
         demos = []
         if config.demonstrations:
-            first = model if config.demonstrators == "warm-start+pushers" else None  # holds the warm start now
-            demos = collect_demonstrations(catalogue, confs, config.demonstrations, config.seed * 1_000_003, first)
+            first = model if config.demonstrators == "warm-start+scripted" else None  # holds the warm start now
+            seed = config.seed * 1_000_003
+            demos = collect_demonstrations(catalogue, confs, config.demonstrations, seed, first, config.task)
             atomic_write_bytes(demo_path, pickle.dumps(demos))
             added = _add_demonstrations(model, demos, config.n_envs)
             print(f"demonstrations: {len(demos)} successful episodes ({config.demonstrators}), {added} transitions")
@@ -349,6 +364,10 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
     curve_path = out / "curve.csv"
     curve = list(csv.DictReader(curve_path.open())) if resumed and curve_path.exists() else []
     best_path = out / "best_policy.zip"
+
+    def success_of(policy: Any, seed: int) -> float:
+        return evaluate_policy_success(policy, catalogue, confs, config.eval_episodes, seed, config.task)
+
     best = max((float(r["success"]) for r in curve), default=-1.0)
 
     def record(steps: int, success: float, rate: float | None) -> None:
@@ -366,7 +385,7 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
             (out / "best_policy.tmp.zip").replace(best_path)
 
     if config.keep == "best" and config.warm_start and not curve:  # the warm start is a candidate too
-        start_success = evaluate_policy_success(model, catalogue, confs, config.eval_episodes, 10_000)
+        start_success = success_of(model, 10_000)
         record(model.num_timesteps, start_success, None)
 
     class Checkpoints(BaseCallback):
@@ -379,7 +398,7 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
             if self.s0 is None:
                 self.s0 = steps
             if steps % config.eval_every < config.n_envs:
-                success = evaluate_policy_success(self.model, catalogue, confs, config.eval_episodes, 10_000)
+                success = success_of(self.model, 10_000)
                 rate = (steps - self.s0) / max(time.perf_counter() - self.t0, 1e-9)
                 self.logger.record("eval/success_rate", success)
                 self.logger.record("time/env_steps_per_s", rate)
@@ -412,7 +431,7 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
         kept = {"steps": int(top["steps"]), "policy": "best", "eval_success": float(top["success"])}
     model.policy.save(out / "policy.tmp.zip")  # the policy alone: what library behaviors load
     (out / "policy.tmp.zip").replace(out / "policy.zip")
-    success = evaluate_policy_success(model, catalogue, confs, config.eval_episodes, 20_000)
+    success = success_of(model, 20_000)
     trained = model.num_timesteps - steps0
     summary = {
         "name": config.name,
