@@ -7,6 +7,7 @@ x 2 episodes (12 behavior runs).
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 from pathlib import Path
@@ -295,8 +296,10 @@ def test_evaluate_command_rejects_bad_input_on_one_line(tmp_path, capsys, librar
     assert main([*base, "--rig", 'far={"distance": -1}', "--max-configurations", "1"]) == 2
     assert main([*base, "--checkpoint", "vbes-2d"]) == 2
     assert main([*base, "--checkpoint", f"vbes-2d={tmp_path / 'none.pt'}"]) == 2
+    assert main([*base, "--baseline", f"abstract-3d={tmp_path / 'none.zip'}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 6 and all(line.startswith("vbes: error: ") for line in err)
+    assert len(err) == 7 and all(line.startswith("vbes: error: ") for line in err)
+    assert "--baseline abstract-3d: no such file" in err[6]
     assert "--rig unseen" in err[0] and "NAME=JSON" in err[1] and "missing.pt" in err[2]
     assert "evaluate.rigs.far" in err[3] and "distance" in err[3]
     assert "--checkpoint 'vbes-2d': expected NAME=PATH" in err[4] and "checkpoint vbes-2d: no checkpoint" in err[5]
@@ -340,3 +343,32 @@ def test_rollouts_know_the_weights_of_learned_behaviors(tmp_path):
     assert first["gen"] != checkpoint_digests(resolved)["gen"]  # type: ignore[arg-type]
     policy.unlink()
     assert checkpoint_digests(resolved) == {"gen": "missing"}  # type: ignore[arg-type]
+
+
+def test_baseline_behaviors_run_in_every_episode_outside_the_library(config, library, tmp_path):
+    """A baseline (here the 4th engineered pusher) meets each episode's start and goal exactly as
+    a library member would, is chosen only by its own row, and no oracle or random pick sees it."""
+    from vbes.evaluation.policies import PolicyContext, make_policy
+
+    fourth = library_spec("push-scripted").behaviors[3]
+    with_baseline = EvalConfig(
+        **{**config.__dict__, "baselines": {"abstract-3d": {"kind": fourth.kind, "params": dict(fourth.params)}}}
+    )
+    r = run_rollouts(with_baseline, tmp_path / "b", workers=1, progress=False)
+    assert r.behaviors == [b.name for b in library_spec(str(library)).behaviors] and r.baselines == ["abstract-3d"]
+    replayer = Replayer(r)  # choice 3 = the baseline, run live from the episode's start and goal
+    assert [int(replayer.replay(e, 3)[0]) for e in r.episodes] == [int(e.baseline_success[0]) for e in r.episodes]
+    replayer.close()
+    assert {int(e.baseline_success[0]) for e in r.episodes} == {0, 1}  # the check can fail either way
+    context = PolicyContext(r.behaviors, r.task, "push-3", baselines=r.baselines)
+    policies = {k: make_policy(k, context) for k in ("abstract-3d", "oracle", "random")}
+    scores = score(r, policies, progress=False)
+    assert list(scores.choice["abstract-3d", "training"]) == [3] * len(r.episodes)
+    assert list(scores.success["abstract-3d", "unseen"]) == [int(e.baseline_success[0]) for e in r.episodes]
+    assert all(c < 3 for key in ("oracle", "random") for c in scores.choice[key, "training"])
+    write_report(tmp_path / "report", r, scores, np.zeros(3), samples=0)
+    rows = list(csv.DictReader((tmp_path / "report" / "episodes.csv").open()))
+    assert rows[0]["abstract-3d@training"] == "abstract-3d" and "behavior:abstract-3d" in rows[0]
+    bad = EvalConfig(**{**config.__dict__, "baselines": {"x": {"params": {}}}})
+    with pytest.raises(ConfigError, match=r"evaluate\.baselines\.x: expected a mapping with kind"):
+        run_rollouts(bad, tmp_path / "bad", workers=1, progress=False)

@@ -33,14 +33,28 @@ def _rigs(specs: list[str] | None) -> dict[str, dict] | None:
     return out
 
 
-def _checkpoints(specs: list[str] | None) -> dict[str, str]:
+def _checkpoints(specs: list[str] | None, flag: str = "--checkpoint") -> dict[str, str]:
     """``NAME=PATH`` -> the model file of policy NAME."""
     out = {}
     for spec in specs or []:
         name, sep, value = spec.partition("=")
         if not sep or not name or not value:
-            raise ConfigError(f"--checkpoint {spec!r}: expected NAME=PATH, e.g. vbes-2d=runs/selector-2d/best.pt")
+            raise ConfigError(f"{flag} {spec!r}: expected NAME=PATH, e.g. vbes-2d=runs/selector-2d/best.pt")
         out[name] = value
+    return out
+
+
+def _baselines(specs: list[str] | None) -> dict[str, dict]:
+    """``NAME=POLICY.zip`` (a trained SB3 policy) or ``NAME=SPEC.json`` (kind + params) ->
+    the evaluation's baseline behaviors."""
+    out: dict[str, dict] = {}
+    for name, value in _checkpoints(specs, "--baseline").items():
+        if value.endswith(".zip"):
+            out[name] = {"kind": "sb3-policy", "params": {"checkpoint": value}}
+        else:
+            out[name] = read_json(value)
+        if not Path(value).is_file():
+            raise ConfigError(f"--baseline {name}: no such file {value}")
     return out
 
 
@@ -81,6 +95,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     rigs = _rigs(args.rig)
     if rigs is not None:
         config.rigs = rigs
+    config.baselines = _baselines(args.baseline)
     out = Path(args.out)
     summary = evaluate(
         config,
@@ -156,6 +171,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         action="append",
         metavar="NAME=PATH",
         help="the model of policy NAME, e.g. vbes-2d=runs/selector-2d/best.pt (repeatable; the ablations)",
+    )
+    ev.add_argument(
+        "--baseline",
+        action="append",
+        metavar="NAME=PATH",
+        help="a closed-loop baseline run in every episode beside the library: a trained policy (.zip, e.g. "
+        "abstract-3d=runs/grasp-a3d/abstract-3d/policy.zip for vbes library train-push --task grasp) or a "
+        "behavior spec (.json with kind and params); its row is the policy of the same name (repeatable)",
     )
     ev.add_argument("--train-data", default=None, help="training scene store (picks the best single behavior)")
     ev.add_argument(

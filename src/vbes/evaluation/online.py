@@ -65,9 +65,17 @@ class EvalConfig:
     """Rig name -> CameraRigConfig fields over the env's rig ({} is the training rig)."""
     env: dict[str, Any] = field(default_factory=dict)
     """Overrides of the task env's EnvConfig."""
+    baselines: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Name -> behavior spec fields (``kind``, ``params``) of closed-loop baselines that are
+    run in every episode (same start and goal as the library's first behavior) but are not
+    library members: no selector, random pick or oracle chooses them (Table 1's Abstract 3D)."""
 
     def validate(self) -> None:
         require(self.split in ("train", "test"), "evaluate.split", "train or test", self.split)
+        for name, spec in self.baselines.items():
+            where = f"evaluate.baselines.{name}"
+            require(isinstance(spec, dict) and "kind" in spec, where, "a mapping with kind (and params)", spec)
+            require(set(spec) <= {"kind", "params"}, where, "only the fields kind and params", sorted(spec))
         n = self.episodes_per_configuration
         require(n >= 1, "evaluate.episodes_per_configuration", "an integer >= 1", n)
         require(self.views >= 1, "evaluate.views", "an integer >= 1", self.views)
@@ -121,9 +129,17 @@ class EvalJob(Job):
 
     rigs: dict[str, dict[str, Any]] = field(default_factory=dict)
     draw: int = 3
+    baselines: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def worker_class(self) -> type:
         return RolloutWorker
+
+
+def build_baselines(specs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The baseline behaviors of an evaluation, by name (one-line errors for bad specs)."""
+    from vbes.behaviors.base import BehaviorSpec, make_behavior
+
+    return {n: make_behavior(BehaviorSpec(n, s["kind"], dict(s.get("params", {})))) for n, s in specs.items()}
 
 
 def rig_generator(scene_seed: int, rig_index: int) -> np.random.Generator:
@@ -142,6 +158,7 @@ class RolloutWorker(SceneWorker):
         self.rigs = {
             name: CameraRig(from_dict(CameraRigConfig, rig, f"rigs.{name}"), table) for name, rig in job.rigs.items()
         }
+        self.baselines = build_baselines(job.baselines)
 
     def run(self, scene: dict[str, Any]) -> dict[str, np.ndarray]:
         cpu = time.process_time()
@@ -157,6 +174,12 @@ class RolloutWorker(SceneWorker):
             out[f"rigs/{name}/intrinsics"] = np.stack([v.K for v in views]).astype(np.float32)
             out[f"rigs/{name}/world_T_cam"] = np.stack([v.world_T_cam for v in views]).astype(np.float32)
         out.update(self.run_trials(scene, options))
+        if self.baselines:
+            from vbes.behaviors.runner import run_episode
+
+            runs = [run_episode(self.env, b, scene["trial_seeds"][0], options) for b in self.baselines.values()]
+            out["baselines/success"] = np.asarray([r.success for r in runs], np.uint8)
+            out["baselines/final_distance"] = np.asarray([r.final_distance for r in runs], np.float32)
         out[CPU_SECONDS] = np.float64(time.process_time() - cpu)
         return out
 
@@ -183,6 +206,13 @@ class Episode:
     box_half_extents: np.ndarray
     views: dict[str, dict[str, np.ndarray]]
     """Rig name -> rgb (S x H x W x 3), depth, intrinsics, world_T_cam, camera_ids."""
+    baseline_success: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    """B: 0/1 per baseline behavior (the header's ``baselines``, in order)."""
+
+    def outcome(self, choice: int) -> int:
+        """Success of choice ``choice``: a library behavior (< K) or baseline ``choice - K``."""
+        k = len(self.success)
+        return int(self.success[choice] if choice < k else self.baseline_success[choice - k])
 
     def scene(self) -> dict[str, Any]:
         return {
@@ -208,6 +238,11 @@ class Rollouts:
         return list(self.header["behaviors"])
 
     @property
+    def baselines(self) -> list[str]:
+        """Baseline behaviors run in every episode; choice ``K + j`` is baseline j."""
+        return list(self.header.get("baselines", []))
+
+    @property
     def task(self) -> str:
         return str(self.header["task"])
 
@@ -218,12 +253,16 @@ class Rollouts:
 
 def checkpoint_digests(resolved: Resolved) -> dict[str, str]:
     """sha256 of every learned behavior's policy file: rollouts of changed weights are refused."""
+    return _policy_digests(resolved.library)
+
+
+def _policy_digests(library: Any) -> dict[str, str]:
     import hashlib
 
     from vbes.behaviors.zoo import resolve as resolve_checkpoint
 
     out = {}
-    for b in resolved.library.behaviors:
+    for b in library.behaviors:
         path = b.params.get("checkpoint") if isinstance(b.params, dict) else None
         if path:
             file = resolve_checkpoint(str(path))
@@ -232,8 +271,14 @@ def checkpoint_digests(resolved: Resolved) -> dict[str, str]:
 
 
 def _header(config: EvalConfig, resolved: Resolved, rigs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    from vbes.behaviors.base import BehaviorSpec, LibrarySpec
+
+    specs = [BehaviorSpec(n, b["kind"], dict(b.get("params", {}))) for n, b in config.baselines.items()]
+    extra = LibrarySpec("baselines", str(resolved.config.task), specs)
     return {
         "checkpoints": checkpoint_digests(resolved),
+        "baselines": list(config.baselines),
+        "baseline_checkpoints": _policy_digests(extra),
         "version": ROLLOUT_VERSION,
         "config": to_dict(config),
         "task": resolved.config.task,
@@ -285,7 +330,7 @@ def run_rollouts(
         atomic_write_bytes(head_path, json.dumps(header, indent=1).encode())
     todo = [s for s in resolved.plan if not _episode_path(folder, s.index).is_file()]
     if todo:
-        job = EvalJob(**dataclasses.asdict(Job.of(resolved)), rigs=rigs, draw=config.views)
+        job = EvalJob(**dataclasses.asdict(Job.of(resolved)), rigs=rigs, draw=config.views, baselines=config.baselines)
         runner = make_backend(job, backend, min(workers, len(todo)), ray_address)
         bar = tqdm(
             total=len(resolved.plan),
@@ -342,6 +387,9 @@ def load_rollouts(out: str | os.PathLike) -> Rollouts:
                     box_center=z["scenes.box_center"],
                     box_half_extents=z["scenes.box_half_extents"],
                     views=views,
+                    baseline_success=z["baselines.success"].astype(np.int64)
+                    if "baselines.success" in z
+                    else np.zeros(0, np.int64),
                 )
             )
     return Rollouts(config, header, episodes)
@@ -359,14 +407,20 @@ class Replayer(SceneWorker):
         super().__init__(Job(h["task"], h["catalogue"], h["library"], h["env"], 1), worker_process=False)
         self.env.close()
         self.env = gym.make(ENV_IDS[h["task"]], config=h["env"], render_mode="rgb_array", disable_env_checker=True)
+        self.baselines = list(build_baselines(rollouts.config.baselines).values())
 
     def replay(self, episode: Episode, behavior: int) -> tuple[bool, list[np.ndarray]]:
-        """Success of ``behavior`` run from the episode's start, and the overview frames."""
+        """Success of choice ``behavior`` (a library behavior, or a baseline past them) run from
+        the episode's start, and the overview frames."""
         from vbes.behaviors.runner import run_episode
 
         options = self.reset(episode.scene())
         frames: list[np.ndarray] = []
-        result = run_episode(self.env, self.behaviors[behavior], episode.trial_seeds[behavior], options, frames)
+        k = len(self.behaviors)
+        if behavior < k:
+            result = run_episode(self.env, self.behaviors[behavior], episode.trial_seeds[behavior], options, frames)
+        else:
+            result = run_episode(self.env, self.baselines[behavior - k], episode.trial_seeds[0], options, frames)
         return result.success, frames
 
     def close(self) -> None:

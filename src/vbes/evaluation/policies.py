@@ -47,6 +47,8 @@ class PolicyContext:
     """Success per behavior on the training data (picks best-single)."""
     checkpoints: dict[str, Path] = field(default_factory=dict)
     """Further trained models by policy name (the ablations: ``vbes-2d``, ``vbes-no-finetune``)."""
+    baselines: list[str] = field(default_factory=list)
+    """Baseline behaviors of the rollouts; choosing ``len(behaviors) + j`` runs baseline j."""
 
 
 Factory = Callable[[PolicyContext], Policy]
@@ -156,10 +158,17 @@ def _best_single(context: PolicyContext) -> Policy:
 
 @register_policy("abstract-3d")
 def _abstract_3d(context: PolicyContext) -> Policy:
-    """Table 1's "Abstract 3D": one policy on the GT box and gripper state for every object,
-    i.e. the push generalist (DDPG/TD3 + HER on all training objects), a library member."""
+    """Table 1's "Abstract 3D": one policy on the GT box and gripper state for every object: a
+    rollout baseline named ``abstract-3d`` (grasp: ``vbes library train-push --task grasp``),
+    else the push library's generalist (DDPG/TD3 + HER on all training objects)."""
+    if "abstract-3d" in context.baselines:
+        index = len(context.behaviors) + context.baselines.index("abstract-3d")
+        return FixedPolicy(index, "Abstract 3D (TD3 + HER + demonstrations)")
     if "generalist" not in context.behaviors:
-        raise ConfigError(f"abstract-3d: library {context.library} has no behavior named 'generalist'")
+        raise ConfigError(
+            f"abstract-3d: library {context.library} has no behavior named 'generalist' and the rollouts no "
+            "baseline named abstract-3d (--baseline abstract-3d=policy.zip)"
+        )
     return FixedPolicy(context.behaviors.index("generalist"), "Abstract 3D (the generalist)")
 
 
@@ -231,7 +240,7 @@ def score(rollouts: Rollouts, policies: dict[str, Policy], progress: bool = True
                     picks[e] = policy.choose(ep, rig)
                     bar.update()
                 choice[key, rig] = picks
-                success[key, rig] = np.asarray([ep.success[p] for ep, p in zip(episodes, picks, strict=True)])
+                success[key, rig] = np.asarray([ep.outcome(p) for ep, p in zip(episodes, picks, strict=True)])
     extras: dict[str, Any] = {}
     for key, policy in policies.items():
         if isinstance(policy, SelectorPolicy):

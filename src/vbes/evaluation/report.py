@@ -130,7 +130,7 @@ def table_md(summary: dict[str, Any]) -> str:
 
 def episode_rows(rollouts: Rollouts, scores: Scores) -> list[dict[str, Any]]:
     """One row per episode: its scene, every behavior's outcome, every policy's choice per rig."""
-    names = rollouts.behaviors
+    names = rollouts.behaviors + rollouts.baselines  # choices past the library are baselines
     rows = []
     for e, ep in enumerate(rollouts.episodes):
         row: dict[str, Any] = {
@@ -149,7 +149,8 @@ def episode_rows(rollouts: Rollouts, scores: Scores) -> list[dict[str, Any]]:
                 row[f"{key}@{rig}:success"] = int(scores.success[key, rig][e])
         for rig in scores.rigs:
             row[f"views@{rig}"] = " ".join(str(int(i)) for i in ep.views[rig]["camera_ids"])
-        row.update({f"behavior:{b}": int(s) for b, s in zip(names, ep.success, strict=True)})
+        outcomes = np.concatenate([ep.success, ep.baseline_success])
+        row.update({f"behavior:{b}": int(s) for b, s in zip(names, outcomes, strict=True)})
         rows.append(row)
     return rows
 
@@ -332,7 +333,7 @@ def write_report(
     atomic_write_bytes(out / "categories.png", categories_png(summary))
     key = selector_key if selector_key in scores.policies else scores.policies[-1]
     rig = scores.rigs[0]
-    names = rollouts.behaviors
+    names = rollouts.behaviors + rollouts.baselines
     best = best_behavior(rollouts, prior)
     chosen = [names[int(i)] for i in scores.choice[key, rig]]
     title = f"{scores.labels[key]}, {rig} rig"

@@ -60,6 +60,7 @@ def evaluate(
         selector=Path(selector) if selector is not None else None,
         training_success=success,
         checkpoints=checkpoints,
+        baselines=rollouts.baselines,
     )
     if policies is None:
         policies = [
