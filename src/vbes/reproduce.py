@@ -4,7 +4,8 @@ Stages, in order: objects (the catalogue, validated in simulation) -> library (t
 spec; push uses the model zoo's trained policies) -> collection (the training scene store)
 -> selector (GRNN features, detector and behavior keys, validated on a held-out share of the
 *training* objects, so the test objects stay unseen until the evaluation) -> baselines (the
-selector ablations of Table 1 on the same data: 2D features; no fine-tuning) -> evaluation
+selector ablations of Table 1 on the same data: 2D features; no fine-tuning; for grasp the
+Abstract 3D policy, TD3 + HER from the grasp controllers' demonstrations) -> evaluation
 (rollouts on the test objects from the training rig and an unseen rig) -> report. Each stage
 writes ``stages/<name>.json`` with the digest of its config and inputs; a rerun skips a stage
 whose record matches and whose outputs exist, and the collection, selector training and
@@ -16,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,18 +44,38 @@ class Scale:
     max_test_configurations: int | None = None
     ablations: dict[str, Any] = field(default_factory=dict)
     """TrainConfig fields over the selector's for the ablation runs of the baselines stage."""
+    abstract_3d: dict[str, Any] = field(default_factory=dict)
+    """Grasp: train-push config fields of the Abstract 3D baseline (push uses the generalist)."""
 
 
-#: Each ablation run of the small scale stops after 15 minutes (the selector's limit is 30).
-SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 15.0}
+#: Each ablation run of the small scale stops after 10 minutes (the selector's limit is 30).
+SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 10.0}
 
 #: tiny fits `make demo` (minutes on 2 cores); small is the CPU reference; paper needs a GPU.
 SCALES: dict[tuple[str, str], Scale] = {
     ("grasp", "tiny"): Scale(
-        "grasp-tiny", "grasp-30", 10, 2, "tiny", {"steps": 300, "val_every": 100}, 2, ablations={"steps": 100}
+        "grasp-tiny",
+        "grasp-30",
+        10,
+        2,
+        "tiny",
+        {"steps": 300, "val_every": 100},
+        2,
+        ablations={"steps": 100},
+        abstract_3d={"total_steps": 2000, "demonstrations": 20, "eval_every": 1000, "checkpoint_every": 1000},
     ),
-    ("grasp", "small"): Scale("grasp-small", "grasp-30", 10, 3, "small", {}, 3, ablations=SMALL_ABLATIONS),
-    ("grasp", "paper"): Scale("grasp-paper", "grasp-30", 10, 3, "paper", {}, 3),
+    ("grasp", "small"): Scale(
+        "grasp-small",
+        "grasp-30",
+        10,
+        3,
+        "small",
+        {},
+        3,
+        ablations=SMALL_ABLATIONS,
+        abstract_3d={"total_steps": 30_000, "demonstrations": 300, "eval_every": 10_000, "checkpoint_every": 10_000},
+    ),
+    ("grasp", "paper"): Scale("grasp-paper", "grasp-30", 10, 3, "paper", {}, 3, abstract_3d={"total_steps": 1_000_000}),
     ("push", "tiny"): Scale(
         "push-tiny", "push-zoo", 5, 2, "tiny", {"steps": 300, "val_every": 100}, 2, ablations={"steps": 100}
     ),
@@ -65,7 +87,7 @@ SCALES: dict[tuple[str, str], Scale] = {
 
 #: The rows of each task's table before the ablations (then the oracle).
 TABLE_POLICIES: dict[str, tuple[str, ...]] = {
-    "grasp": ("random", "best-single", "vbes", "vbes-depth-box", "vbes-gt-box"),
+    "grasp": ("random", "best-single", "abstract-3d", "vbes", "vbes-depth-box", "vbes-gt-box"),
     "push": ("random", "best-single", "abstract-3d", "vbes", "vbes-depth-box", "vbes-gt-box"),
 }
 
@@ -204,6 +226,13 @@ def reproduce(
 
     ablation_config = from_dict(TrainConfig, deep_merge(to_dict(train_config), s.ablations), "ablations")
     runs = ablation_runs(ablation_config, out / "baselines")
+    a3d = None
+    if task == "grasp":
+        from vbes.behaviors.push_training import PushTrainConfig
+
+        fields = {"name": "abstract-3d", "task": "grasp", "catalogue": s.catalogue, "out": str(out / "baselines")}
+        a3d = from_dict(PushTrainConfig, {**fields, **s.abstract_3d}, "abstract_3d")
+    a3d_policy = out / "baselines" / "abstract-3d" / "policy.zip"
 
     def baselines() -> dict[str, Any]:
         from vbes.selector.data import open_data
@@ -220,10 +249,21 @@ def reproduce(
                 "elapsed_s": summary["elapsed_s"],
                 **{k: best.get(k) for k in ("selection", "auc", "loss/total")},
             }
+        if a3d is not None:
+            from vbes.behaviors.push_training import train_push
+
+            summary = train_push(a3d, progress=progress)
+            keep = ("steps", "final_success", "wall_s_this_run", "env_steps_per_s")
+            result["abstract-3d"] = {k: summary.get(k) for k in keep}
         return result
 
-    baseline_inputs = {"runs": [to_dict(r.config) for r in runs], "data": pipe.records["collection"]["digest"]}
-    pipe.stage("baselines", baseline_inputs, [r.out / "best.pt" for r in runs], baselines)
+    baseline_inputs = {
+        "runs": [to_dict(r.config) for r in runs],
+        "abstract_3d": to_dict(a3d) if a3d is not None else None,
+        "data": pipe.records["collection"]["digest"],
+    }
+    outputs = [r.out / "best.pt" for r in runs] + ([a3d_policy] if a3d is not None else [])
+    pipe.stage("baselines", baseline_inputs, outputs, baselines)
     checkpoints = {r.policy: r.out / "best.pt" for r in runs if r.policy}
 
     eval_config = EvalConfig(
@@ -233,10 +273,15 @@ def reproduce(
         episodes_per_configuration=s.episodes_per_configuration,
         max_configurations=s.max_test_configurations,
         views=train_config.input_views,
+        baselines={"abstract-3d": {"kind": "sb3-policy", "params": {"checkpoint": str(a3d_policy)}}} if a3d else {},
     )
     report_dir = out / "report"
 
     def evaluation() -> dict[str, Any]:
+        head = report_dir / "rollouts" / "header.json"
+        if head.is_file() and json.loads(head.read_text())["config"] != to_dict(eval_config):
+            print(f"[reproduce] evaluation: {head.parent} holds rollouts of an older config; running them again")
+            shutil.rmtree(head.parent)
         summary = evaluate(
             eval_config,
             report_dir,
