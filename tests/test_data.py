@@ -155,7 +155,7 @@ def test_sigkill_at_random_points_then_resume_loses_and_duplicates_nothing(ref, 
         if k == 0:
             time.sleep(rng.uniform(0.3, 2.5))  # anywhere in start-up: imports, store creation, workers
         else:
-            deadline = time.monotonic() + 60
+            deadline = time.monotonic() + 180  # a loaded machine starts slowly
             while _committed(out) <= before and proc.poll() is None and time.monotonic() < deadline:
                 time.sleep(0.1)
             time.sleep(rng.uniform(0.0, 0.4))

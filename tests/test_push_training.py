@@ -322,7 +322,7 @@ def test_specialist_plan_inputs_fail_with_one_line(tmp_path):
     for fields, message in cases:
         with pytest.raises(ConfigError, match=message):
             plan_runs(PushLibraryPlan(catalogue="push-tiny", specialists=2, **fields))
-    with pytest.raises(ConfigError, match=r"train\.demonstrators: expected pushers when there is no warm_start"):
+    with pytest.raises(ConfigError, match=r"train\.demonstrators: expected scripted when there is no warm_start"):
         PushTrainConfig(demonstrators="warm-start+scripted").validate()
 
 
