@@ -135,11 +135,18 @@ class EvalJob(Job):
         return RolloutWorker
 
 
+def baseline_specs(specs: dict[str, dict[str, Any]]) -> list[Any]:
+    """An evaluation's baselines as behavior specs."""
+    from vbes.behaviors.base import BehaviorSpec
+
+    return [BehaviorSpec(n, s["kind"], dict(s.get("params", {}))) for n, s in specs.items()]
+
+
 def build_baselines(specs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The baseline behaviors of an evaluation, by name (one-line errors for bad specs)."""
-    from vbes.behaviors.base import BehaviorSpec, make_behavior
+    from vbes.behaviors.base import make_behavior
 
-    return {n: make_behavior(BehaviorSpec(n, s["kind"], dict(s.get("params", {})))) for n, s in specs.items()}
+    return {b.name: make_behavior(b) for b in baseline_specs(specs)}
 
 
 def rig_generator(scene_seed: int, rig_index: int) -> np.random.Generator:
@@ -271,10 +278,9 @@ def _policy_digests(library: Any) -> dict[str, str]:
 
 
 def _header(config: EvalConfig, resolved: Resolved, rigs: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    from vbes.behaviors.base import BehaviorSpec, LibrarySpec
+    from vbes.behaviors.base import LibrarySpec
 
-    specs = [BehaviorSpec(n, b["kind"], dict(b.get("params", {}))) for n, b in config.baselines.items()]
-    extra = LibrarySpec("baselines", str(resolved.config.task), specs)
+    extra = LibrarySpec("baselines", str(resolved.config.task), baseline_specs(config.baselines))
     return {
         "checkpoints": checkpoint_digests(resolved),
         "baselines": list(config.baselines),
