@@ -2,7 +2,8 @@
 
 One readable recipe (CleanRL-style), used for the generalist (all training configurations;
 also Table 1's "Abstract 3D" baseline) and for the specialists (a subset of configurations
-by category and initial pose, optionally warm-started from the generalist):
+by category and initial pose, optionally warm-started from the generalist); with ``task=grasp``
+the same recipe in the grasp env gives Table 1's "Abstract 3D" grasp baseline:
 
 * envs: ``n_envs`` copies of ``vbes/Push-v0`` in one process (DummyVecEnv: a step costs
   ~1 ms, far less than a gradient step), each reset drawing a configuration of the subset;
