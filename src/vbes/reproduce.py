@@ -85,11 +85,8 @@ SCALES: dict[tuple[str, str], Scale] = {
 }
 
 
-#: The rows of each task's table before the ablations (then the oracle).
-TABLE_POLICIES: dict[str, tuple[str, ...]] = {
-    "grasp": ("random", "best-single", "abstract-3d", "vbes", "vbes-depth-box", "vbes-gt-box"),
-    "push": ("random", "best-single", "abstract-3d", "vbes", "vbes-depth-box", "vbes-gt-box"),
-}
+#: The table's rows before the ablations (then the oracle), for either task.
+TABLE_POLICIES: tuple[str, ...] = ("random", "best-single", "abstract-3d", "vbes", "vbes-depth-box", "vbes-gt-box")
 
 
 @dataclass
@@ -287,7 +284,7 @@ def reproduce(
             report_dir,
             selector=selector_dir / "best.pt",
             train_data=store,
-            policies=[*TABLE_POLICIES[task], *checkpoints, "oracle"],
+            policies=[*TABLE_POLICIES, *checkpoints, "oracle"],
             workers=workers,
             backend=backend,
             ray_address=ray_address,
