@@ -13,6 +13,7 @@ from helpers import inside_pieces
 from vbes.config import ConfigError
 from vbes.objects import collision
 from vbes.objects.catalogue import (
+    GRASP_MASS,
     PRESETS,
     CatalogueConfig,
     build_catalogue,
@@ -141,7 +142,11 @@ def test_catalogue_splits_by_instance_and_is_deterministic():
     assert np.allclose(tilt @ tilt.T, np.eye(3))
     # instance i of a category is the same mesh in every catalogue with the same seed
     g = build_catalogue(PRESETS["grasp-small"](), workers=1)
-    assert g.objects["bowl-s0-001"].content_hash() == a.objects["bowl-s0-001"].content_hash()
+    gb, pb = g.objects["bowl-s0-001"], a.objects["bowl-s0-001"]
+    assert np.array_equal(gb.vertices, pb.vertices) and np.array_equal(gb.faces, pb.faces)
+    # ... at its set's mass, equal within a set: grasp sets weigh GRASP_MASS, push sets 0.2 kg
+    assert {o.mass for o in g.objects.values()} == {GRASP_MASS} and {o.mass for o in a.objects.values()} == {0.2}
+    assert gb.content_hash() != pb.content_hash()
 
 
 def test_paper_presets_have_the_papers_counts():

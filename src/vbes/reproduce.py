@@ -51,6 +51,11 @@ class Scale:
 #: Each ablation run of the small scale stops after 10 minutes (the selector's limit is 30).
 SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 10.0}
 
+#: Grasp Abstract 3D learns from the demonstrations by an unfiltered BC term: with the
+#: Q-filter on (bc_alpha 2.5) it stayed at 0.0 success for 30k steps; without it (bc_alpha
+#: 0.2) it reached 0.275 on its training configurations after 8k (BENCHMARKS.md).
+GRASP_A3D: dict[str, Any] = {"q_filter": False, "bc_alpha": 0.2, "keep": "best"}
+
 #: tiny fits `make demo` (minutes on 2 cores); small is the CPU reference; paper needs a GPU.
 SCALES: dict[tuple[str, str], Scale] = {
     ("grasp", "tiny"): Scale(
@@ -62,7 +67,13 @@ SCALES: dict[tuple[str, str], Scale] = {
         {"steps": 300, "val_every": 100},
         2,
         ablations={"steps": 100},
-        abstract_3d={"total_steps": 2000, "demonstrations": 20, "eval_every": 1000, "checkpoint_every": 1000},
+        abstract_3d={
+            **GRASP_A3D,
+            "total_steps": 2000,
+            "demonstrations": 20,
+            "eval_every": 1000,
+            "checkpoint_every": 1000,
+        },
     ),
     ("grasp", "small"): Scale(
         "grasp-small",
@@ -73,9 +84,17 @@ SCALES: dict[tuple[str, str], Scale] = {
         {},
         3,
         ablations=SMALL_ABLATIONS,
-        abstract_3d={"total_steps": 30_000, "demonstrations": 300, "eval_every": 10_000, "checkpoint_every": 10_000},
+        abstract_3d={
+            **GRASP_A3D,
+            "total_steps": 30_000,
+            "demonstrations": 300,
+            "eval_every": 5_000,
+            "checkpoint_every": 5_000,
+        },
     ),
-    ("grasp", "paper"): Scale("grasp-paper", "grasp-30", 10, 3, "paper", {}, 3, abstract_3d={"total_steps": 1_000_000}),
+    ("grasp", "paper"): Scale(
+        "grasp-paper", "grasp-30", 10, 3, "paper", {}, 3, abstract_3d={**GRASP_A3D, "total_steps": 1_000_000}
+    ),
     ("push", "tiny"): Scale(
         "push-tiny", "push-zoo", 5, 2, "tiny", {"steps": 300, "val_every": 100}, 2, ablations={"steps": 100}
     ),
