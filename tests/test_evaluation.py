@@ -357,18 +357,21 @@ def test_baseline_behaviors_run_in_every_episode_outside_the_library(config, lib
     r = run_rollouts(with_baseline, tmp_path / "b", workers=1, progress=False)
     assert r.behaviors == [b.name for b in library_spec(str(library)).behaviors] and r.baselines == ["abstract-3d"]
     replayer = Replayer(r)  # choice 3 = the baseline, run live from the episode's start and goal
-    assert [int(replayer.replay(e, 3)[0]) for e in r.episodes] == [int(e.baseline_success[0]) for e in r.episodes]
+    recorded = [int(e.baseline_success["training"][0]) for e in r.episodes]
+    assert [int(replayer.replay(e, 3)[0]) for e in r.episodes] == recorded
     replayer.close()
-    assert {int(e.baseline_success[0]) for e in r.episodes} == {0, 1}  # the check can fail either way
+    assert set(recorded) == {0, 1}  # the check can fail either way
+    # a baseline that does not look at views runs once: the same outcome for every rig
+    assert all(np.array_equal(e.baseline_success["unseen"], e.baseline_success["training"]) for e in r.episodes)
     context = PolicyContext(r.behaviors, r.task, "push-3", baselines=r.baselines)
     policies = {k: make_policy(k, context) for k in ("abstract-3d", "oracle", "random")}
     scores = score(r, policies, progress=False)
     assert list(scores.choice["abstract-3d", "training"]) == [3] * len(r.episodes)
-    assert list(scores.success["abstract-3d", "unseen"]) == [int(e.baseline_success[0]) for e in r.episodes]
+    assert list(scores.success["abstract-3d", "unseen"]) == recorded
     assert all(c < 3 for key in ("oracle", "random") for c in scores.choice[key, "training"])
     write_report(tmp_path / "report", r, scores, np.zeros(3), samples=0)
     rows = list(csv.DictReader((tmp_path / "report" / "episodes.csv").open()))
-    assert rows[0]["abstract-3d@training"] == "abstract-3d" and "behavior:abstract-3d" in rows[0]
+    assert rows[0]["abstract-3d@training"] == "abstract-3d" and "behavior:abstract-3d@unseen" in rows[0]
     bad = EvalConfig(**{**config.__dict__, "baselines": {"x": {"params": {}}}})
     with pytest.raises(ConfigError, match=r"evaluate\.baselines\.x: expected a mapping with kind"):
         run_rollouts(bad, tmp_path / "bad", workers=1, progress=False)

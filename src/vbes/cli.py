@@ -333,7 +333,11 @@ def build_parser() -> argparse.ArgumentParser:
     from vbes.selector.cli import add_commands as add_selector_commands
 
     add_selector_bench(bench_sub)
-    add_selector_commands(sub)
+    train_sub = add_selector_commands(sub)
+
+    from vbes.baselines.cli import add_train_imitation
+
+    add_train_imitation(train_sub)
 
     from vbes.evaluation.cli import add_commands as add_evaluation_commands
 

@@ -5,7 +5,9 @@ spec; push uses the model zoo's trained policies) -> collection (the training sc
 -> selector (GRNN features, detector and behavior keys, validated on a held-out share of the
 *training* objects, so the test objects stay unseen until the evaluation) -> baselines (the
 selector ablations of Table 1 on the same data: 2D features; no fine-tuning; for grasp the
-Abstract 3D policy, TD3 + HER from the grasp controllers' demonstrations) -> evaluation
+Abstract 3D policy, TD3 + HER from the grasp controllers' demonstrations) -> imitation (the
+BC + DAgger baselines Abstract 3D + Image and Contextual 3D, the latter on the self-supervised
+GRNN features of the no-fine-tuning ablation) -> evaluation
 (rollouts on the test objects from the training rig and an unseen rig) -> report. Each stage
 writes ``stages/<name>.json`` with the digest of its config and inputs; a rerun skips a stage
 whose record matches and whose outputs exist, and the collection, selector training and
@@ -46,10 +48,17 @@ class Scale:
     """TrainConfig fields over the selector's for the ablation runs of the baselines stage."""
     abstract_3d: dict[str, Any] = field(default_factory=dict)
     """Grasp: train-push config fields of the Abstract 3D baseline (push uses the generalist)."""
+    imitation: dict[str, Any] = field(default_factory=dict)
+    """ImitationConfig fields of the two BC + DAgger baselines (Abstract 3D + Image, Contextual 3D)."""
 
 
 #: Each ablation run of the small scale stops after 10 minutes (the selector's limit is 30).
 SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 10.0}
+
+#: The BC + DAgger baselines at tiny scale: a few scenes, one DAgger iteration.
+TINY_IMITATION: dict[str, Any] = {"dagger_iterations": 1, "scenes_per_iteration": 8, "epochs": 2}
+#: ... and at small scale: every training scene with an expert, 3 DAgger iterations.
+SMALL_IMITATION: dict[str, Any] = {"dagger_iterations": 3, "epochs": 4, "batch_size": 128, "threads": 2}
 
 #: Grasp Abstract 3D learns from the demonstrations by an unfiltered BC term: with the
 #: Q-filter on (bc_alpha 2.5) it stayed at 0.0 success for 30k steps; without it (bc_alpha
@@ -67,6 +76,7 @@ SCALES: dict[tuple[str, str], Scale] = {
         {"steps": 300, "val_every": 100},
         2,
         ablations={"steps": 100},
+        imitation=TINY_IMITATION,
         abstract_3d={
             **GRASP_A3D,
             "total_steps": 2000,
@@ -84,6 +94,7 @@ SCALES: dict[tuple[str, str], Scale] = {
         {},
         3,
         ablations=SMALL_ABLATIONS,
+        imitation=SMALL_IMITATION,
         abstract_3d={
             **GRASP_A3D,
             "total_steps": 30_000,
@@ -96,16 +107,38 @@ SCALES: dict[tuple[str, str], Scale] = {
         "grasp-paper", "grasp-30", 10, 3, "paper", {}, 3, abstract_3d={**GRASP_A3D, "total_steps": 1_000_000}
     ),
     ("push", "tiny"): Scale(
-        "push-tiny", "push-zoo", 5, 2, "tiny", {"steps": 300, "val_every": 100}, 2, ablations={"steps": 100}
+        "push-tiny",
+        "push-zoo",
+        5,
+        2,
+        "tiny",
+        {"steps": 300, "val_every": 100},
+        2,
+        ablations={"steps": 100},
+        imitation=TINY_IMITATION,
     ),
     # every push behavior on 4 scenes per configuration: 5 random ones on 2 gave AUC 0.66 (BENCHMARKS.md)
-    ("push", "small"): Scale("push-small", "push-zoo", None, 4, "small", {}, 3, ablations=SMALL_ABLATIONS),
+    ("push", "small"): Scale(
+        "push-small", "push-zoo", None, 4, "small", {}, 3, ablations=SMALL_ABLATIONS, imitation=SMALL_IMITATION
+    ),
     ("push", "paper"): Scale("push-paper", "push-zoo", 5, 3, "paper", {}, 3),
 }
 
 
 #: The table's rows before the ablations (then the oracle), for either task.
-TABLE_POLICIES: tuple[str, ...] = ("random", "best-single", "abstract-3d", "vbes", "vbes-depth-box", "vbes-gt-box")
+TABLE_POLICIES: tuple[str, ...] = (
+    "random",
+    "best-single",
+    "abstract-3d",
+    "abstract-3d-image",
+    "contextual-3d",
+    "vbes",
+    "vbes-depth-box",
+    "vbes-gt-box",
+)
+
+#: The imitation baselines: policy (and run folder) name -> their ImitationConfig inputs.
+IMITATION_RUNS: dict[str, str] = {"abstract-3d-image": "image", "contextual-3d": "grnn"}
 
 
 @dataclass
@@ -282,6 +315,47 @@ def reproduce(
     pipe.stage("baselines", baseline_inputs, outputs, baselines)
     checkpoints = {r.policy: r.out / "best.pt" for r in runs if r.policy}
 
+    from vbes.baselines.imitation import ImitationConfig
+
+    pretrained = out / "baselines" / "selector-pretrain" / "best.pt"  # GRNN features learned without labels
+    imitation_configs = {
+        name: from_dict(
+            ImitationConfig,
+            {
+                **s.imitation,
+                "data": str(store),
+                "inputs": inputs,
+                "selector": str(pretrained) if inputs == "grnn" else None,
+            },
+            f"imitation.{name}",
+        )
+        for name, inputs in IMITATION_RUNS.items()
+    }
+
+    def imitation() -> dict[str, Any]:
+        from vbes.baselines.imitation import train_imitation
+
+        result = {}
+        for name, config in imitation_configs.items():
+            summary = train_imitation(config, out / "baselines" / name, progress=progress)
+            keep = ("label", "parameters", "experts", "final_success", "elapsed_s")
+            result[name] = {k: summary[k] for k in keep}
+        return result
+
+    imitation_inputs = {
+        "runs": {k: to_dict(v) for k, v in imitation_configs.items()},
+        "data": pipe.records["collection"]["digest"],
+        "baselines": pipe.records["baselines"]["digest"],
+    }
+    imitation_policies = {name: out / "baselines" / name / "policy.pt" for name in imitation_configs}
+    pipe.stage("imitation", imitation_inputs, list(imitation_policies.values()), imitation)
+    rollout_baselines = {
+        name: {"kind": "imitation-policy", "params": {"checkpoint": str(path)}}
+        for name, path in imitation_policies.items()
+    }
+    if a3d is not None:
+        rollout_baselines["abstract-3d"] = {"kind": "sb3-policy", "params": {"checkpoint": str(a3d_policy)}}
+
     eval_config = EvalConfig(
         catalogue=s.catalogue,
         library=str(library_path),
@@ -289,7 +363,7 @@ def reproduce(
         episodes_per_configuration=s.episodes_per_configuration,
         max_configurations=s.max_test_configurations,
         views=train_config.input_views,
-        baselines={"abstract-3d": {"kind": "sb3-policy", "params": {"checkpoint": str(a3d_policy)}}} if a3d else {},
+        baselines=rollout_baselines,
     )
     report_dir = out / "report"
 
@@ -316,6 +390,7 @@ def reproduce(
         "evaluate": to_dict(eval_config),
         "selector": pipe.records["selector"]["digest"],
         "baselines": pipe.records["baselines"]["digest"],
+        "imitation": pipe.records["imitation"]["digest"],
     }
     pipe.stage("evaluation", eval_inputs, [report_dir / "index.html", report_dir / "summary.json"], evaluation)
     summary = json.loads((report_dir / "summary.json").read_text())

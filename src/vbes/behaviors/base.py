@@ -91,7 +91,7 @@ def register(kind: str):
 def kinds() -> dict[str, type[Behavior]]:
     """All registered kinds (vbes's own, decorated user classes, and entry points)."""
     global _ENTRY_POINTS_LOADED
-    for module in ("vbes.behaviors.grasp", "vbes.behaviors.push"):  # the built-in kinds
+    for module in ("vbes.behaviors.grasp", "vbes.behaviors.push", "vbes.baselines.imitation"):  # built-in kinds
         import_module(module)
 
     if not _ENTRY_POINTS_LOADED:

@@ -45,16 +45,19 @@ def _checkpoints(specs: list[str] | None, flag: str = "--checkpoint") -> dict[st
 
 
 def _baselines(specs: list[str] | None) -> dict[str, dict]:
-    """``NAME=POLICY.zip`` (a trained SB3 policy) or ``NAME=SPEC.json`` (kind + params) ->
-    the evaluation's baseline behaviors."""
+    """``NAME=POLICY.zip`` (a trained SB3 policy), ``NAME=POLICY.pt`` (an imitation policy of
+    ``vbes train imitation``) or ``NAME=SPEC.json`` (kind + params) -> the evaluation's
+    baseline behaviors."""
     out: dict[str, dict] = {}
     for name, value in _checkpoints(specs, "--baseline").items():
-        if value.endswith(".zip"):
-            out[name] = {"kind": "sb3-policy", "params": {"checkpoint": value}}
-        else:
-            out[name] = read_json(value)
         if not Path(value).is_file():
             raise ConfigError(f"--baseline {name}: no such file {value}")
+        if value.endswith(".zip"):
+            out[name] = {"kind": "sb3-policy", "params": {"checkpoint": value}}
+        elif value.endswith(".pt"):
+            out[name] = {"kind": "imitation-policy", "params": {"checkpoint": value}}
+        else:
+            out[name] = read_json(value)
     return out
 
 
@@ -177,7 +180,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         action="append",
         metavar="NAME=PATH",
         help="a closed-loop baseline run in every episode beside the library: a trained policy (.zip, e.g. "
-        "abstract-3d=runs/grasp-a3d/abstract-3d/policy.zip for vbes library train-push --task grasp) or a "
+        "abstract-3d=runs/grasp-a3d/abstract-3d/policy.zip for vbes library train-push --task grasp; .pt, e.g. "
+        "contextual-3d=runs/imitation/policy.pt for vbes train imitation, run once per rig with its views) or a "
         "behavior spec (.json with kind and params); its row is the policy of the same name (repeatable)",
     )
     ev.add_argument("--train-data", default=None, help="training scene store (picks the best single behavior)")

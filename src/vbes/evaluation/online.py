@@ -40,7 +40,8 @@ from vbes.files import atomic_write_bytes
 #: selector never saw: azimuths offset by half a step (18 degrees), 0.6 m away.
 TRAINING_RIG: dict[str, Any] = {}
 UNSEEN_RIG: dict[str, Any] = {"azimuths_deg": [float(a) for a in range(18, 360, 36)], "distance": 0.6}
-ROLLOUT_VERSION = 1
+#: 2: baseline outcomes per rig (a baseline that looks at views can differ between rigs).
+ROLLOUT_VERSION = 2
 
 
 @dataclass
@@ -182,13 +183,35 @@ class RolloutWorker(SceneWorker):
             out[f"rigs/{name}/world_T_cam"] = np.stack([v.world_T_cam for v in views]).astype(np.float32)
         out.update(self.run_trials(scene, options))
         if self.baselines:
-            from vbes.behaviors.runner import run_episode
-
-            runs = [run_episode(self.env, b, scene["trial_seeds"][0], options) for b in self.baselines.values()]
-            out["baselines/success"] = np.asarray([r.success for r in runs], np.uint8)
-            out["baselines/final_distance"] = np.asarray([r.final_distance for r in runs], np.float32)
+            out.update(self.run_baselines(scene, options, out))
         out[CPU_SECONDS] = np.float64(time.process_time() - cpu)
         return out
+
+    def run_baselines(
+        self, scene: dict[str, Any], options: dict[str, Any], out: dict[str, np.ndarray]
+    ) -> dict[str, np.ndarray]:
+        """``R x B`` outcomes: a baseline that looks at views (``needs_views``) runs once per rig
+        with that rig's views; the others run once, the same for every rig."""
+        from vbes.behaviors.runner import run_episode
+
+        success = np.zeros((len(self.rigs), len(self.baselines)), np.uint8)
+        distance = np.zeros(success.shape, np.float32)
+        for j, behavior in enumerate(self.baselines.values()):
+            for r, name in enumerate(self.rigs):
+                if getattr(behavior, "needs_views", False):
+                    behavior.see(rig_views(out, name))
+                elif r:
+                    success[r, j], distance[r, j] = success[0, j], distance[0, j]
+                    continue
+                result = run_episode(self.env, behavior, scene["trial_seeds"][0], options)
+                success[r, j], distance[r, j] = result.success, result.final_distance
+        return {"baselines/success": success, "baselines/final_distance": distance}
+
+
+def rig_views(arrays: dict[str, np.ndarray], rig: str, sep: str = "/") -> dict[str, np.ndarray]:
+    """A rig's views (rgb, depth, intrinsics, world_T_cam, camera_ids) out of rollout arrays."""
+    keys = ("rgb", "depth", "intrinsics", "world_T_cam", "camera_ids")
+    return {k: arrays[f"rigs{sep}{rig}{sep}{k}"] for k in keys}
 
 
 @dataclass
@@ -213,13 +236,15 @@ class Episode:
     box_half_extents: np.ndarray
     views: dict[str, dict[str, np.ndarray]]
     """Rig name -> rgb (S x H x W x 3), depth, intrinsics, world_T_cam, camera_ids."""
-    baseline_success: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    """B: 0/1 per baseline behavior (the header's ``baselines``, in order)."""
+    baseline_success: dict[str, np.ndarray] = field(default_factory=dict)
+    """Rig name -> B: 0/1 per baseline behavior (the header's ``baselines``, in order) run with
+    what that rig saw."""
 
-    def outcome(self, choice: int) -> int:
-        """Success of choice ``choice``: a library behavior (< K) or baseline ``choice - K``."""
+    def outcome(self, choice: int, rig: str) -> int:
+        """Success of choice ``choice`` seen from ``rig``: a library behavior (< K, the same for
+        every rig) or baseline ``choice - K``."""
         k = len(self.success)
-        return int(self.success[choice] if choice < k else self.baseline_success[choice - k])
+        return int(self.success[choice] if choice < k else self.baseline_success[rig][choice - k])
 
     def scene(self) -> dict[str, Any]:
         return {
@@ -372,10 +397,8 @@ def load_rollouts(out: str | os.PathLike) -> Rollouts:
     for i in range(header["episodes"]):
         with np.load(_episode_path(folder, i)) as z:
             meta = json.loads(str(z["meta"]))
-            views = {
-                rig: {k: z[f"rigs.{rig}.{k}"] for k in ("rgb", "depth", "intrinsics", "world_T_cam", "camera_ids")}
-                for rig in header["rigs"]
-            }
+            views = {rig: rig_views(z, rig, ".") for rig in header["rigs"]}
+            base = z["baselines.success"].astype(np.int64) if "baselines.success" in z else None
             episodes.append(
                 Episode(
                     index=meta["index"],
@@ -393,9 +416,10 @@ def load_rollouts(out: str | os.PathLike) -> Rollouts:
                     box_center=z["scenes.box_center"],
                     box_half_extents=z["scenes.box_half_extents"],
                     views=views,
-                    baseline_success=z["baselines.success"].astype(np.int64)
-                    if "baselines.success" in z
-                    else np.zeros(0, np.int64),
+                    baseline_success={
+                        rig: base[r] if base is not None else np.zeros(0, np.int64)
+                        for r, rig in enumerate(header["rigs"])
+                    },
                 )
             )
     return Rollouts(config, header, episodes)
@@ -415,9 +439,10 @@ class Replayer(SceneWorker):
         self.env = gym.make(ENV_IDS[h["task"]], config=h["env"], render_mode="rgb_array", disable_env_checker=True)
         self.baselines = list(build_baselines(rollouts.config.baselines).values())
 
-    def replay(self, episode: Episode, behavior: int) -> tuple[bool, list[np.ndarray]]:
-        """Success of choice ``behavior`` (a library behavior, or a baseline past them) run from
-        the episode's start, and the overview frames."""
+    def replay(self, episode: Episode, behavior: int, rig: str | None = None) -> tuple[bool, list[np.ndarray]]:
+        """Success of choice ``behavior`` (a library behavior, or a baseline past them; one that
+        looks at views sees ``rig``'s, default the first rig) run from the episode's start, and
+        the overview frames."""
         from vbes.behaviors.runner import run_episode
 
         options = self.reset(episode.scene())
@@ -426,7 +451,10 @@ class Replayer(SceneWorker):
         if behavior < k:
             result = run_episode(self.env, self.behaviors[behavior], episode.trial_seeds[behavior], options, frames)
         else:
-            result = run_episode(self.env, self.baselines[behavior - k], episode.trial_seeds[0], options, frames)
+            baseline = self.baselines[behavior - k]
+            if getattr(baseline, "needs_views", False):
+                baseline.see(episode.views[rig or next(iter(episode.views))])
+            result = run_episode(self.env, baseline, episode.trial_seeds[0], options, frames)
         return result.success, frames
 
     def close(self) -> None:

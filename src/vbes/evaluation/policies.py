@@ -172,6 +172,22 @@ def _abstract_3d(context: PolicyContext) -> Policy:
     return FixedPolicy(context.behaviors.index("generalist"), "Abstract 3D (the generalist)")
 
 
+def _rollout_baseline(name: str, label: str) -> Factory:
+    """A closed-loop baseline run in every episode of the rollouts under ``name`` (``vbes
+    evaluate --baseline NAME=policy.pt``): its row is that baseline's own outcome."""
+
+    def make(context: PolicyContext) -> Policy:
+        if name not in context.baselines:
+            raise ConfigError(f"{name}: the rollouts have no baseline named {name} (--baseline {name}=policy.pt)")
+        return FixedPolicy(len(context.behaviors) + context.baselines.index(name), label)
+
+    return make
+
+
+register_policy("abstract-3d-image")(_rollout_baseline("abstract-3d-image", "Abstract 3D + Image (BC + DAgger)"))
+register_policy("contextual-3d")(_rollout_baseline("contextual-3d", "Contextual 3D (BC + DAgger)"))
+
+
 @register_policy("oracle")
 def _oracle(context: PolicyContext) -> Policy:
     return OraclePolicy(_prior(context))
@@ -240,7 +256,7 @@ def score(rollouts: Rollouts, policies: dict[str, Policy], progress: bool = True
                     picks[e] = policy.choose(ep, rig)
                     bar.update()
                 choice[key, rig] = picks
-                success[key, rig] = np.asarray([ep.outcome(p) for ep, p in zip(episodes, picks, strict=True)])
+                success[key, rig] = np.asarray([ep.outcome(p, rig) for ep, p in zip(episodes, picks, strict=True)])
     extras: dict[str, Any] = {}
     for key, policy in policies.items():
         if isinstance(policy, SelectorPolicy):

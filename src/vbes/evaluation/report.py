@@ -149,8 +149,10 @@ def episode_rows(rollouts: Rollouts, scores: Scores) -> list[dict[str, Any]]:
                 row[f"{key}@{rig}:success"] = int(scores.success[key, rig][e])
         for rig in scores.rigs:
             row[f"views@{rig}"] = " ".join(str(int(i)) for i in ep.views[rig]["camera_ids"])
-        outcomes = np.concatenate([ep.success, ep.baseline_success])
-        row.update({f"behavior:{b}": int(s) for b, s in zip(names, outcomes, strict=True)})
+        row.update({f"behavior:{b}": int(s) for b, s in zip(rollouts.behaviors, ep.success, strict=True)})
+        for rig in scores.rigs:  # baselines that look at views may differ between rigs
+            base = ep.baseline_success[rig]
+            row.update({f"behavior:{b}@{rig}": int(s) for b, s in zip(rollouts.baselines, base, strict=True)})
         rows.append(row)
     return rows
 
@@ -346,7 +348,7 @@ def write_report(
         for e in picks:
             ep = rollouts.episodes[e]
             b = int(scores.choice[key, rig][e])
-            success, frames = replayer.replay(ep, b)
+            success, frames = replayer.replay(ep, b, rig)
             lines = [
                 f"{scores.labels[key]} chose {names[b]}",
                 f"{ep.category} {ep.object} ({ep.pose}): {'SUCCESS' if success else 'failure'}",
@@ -358,7 +360,7 @@ def write_report(
                     "episode": ep.index,
                     "behavior": names[b],
                     "success": success,
-                    "recorded_success": bool(ep.success[b]),
+                    "recorded_success": bool(ep.outcome(b, rig)),
                     "file": name,
                     "caption": " / ".join(lines),
                 }

@@ -222,11 +222,12 @@ def _scene_options(parser: argparse.ArgumentParser) -> None:
     _threads_option(parser)
 
 
-def add_commands(sub: Any) -> None:
+def add_commands(sub: Any) -> Any:
     """Add ``train selector`` and the ``selector`` group (predict, pictures) to the top-level
-    subparsers of ``vbes``."""
-    train = sub.add_parser("train", help="train learned components (the selector)")
-    add_train_selector(train.add_subparsers(dest="train", required=True, metavar="WHAT"))
+    subparsers of ``vbes``; returns the ``train`` group for other trainable parts."""
+    train = sub.add_parser("train", help="train learned components (the selector, the imitation baselines)")
+    train_sub = train.add_subparsers(dest="train", required=True, metavar="WHAT")
+    add_train_selector(train_sub)
 
     sel = sub.add_parser("selector", help="use a trained selector: predict, pictures")
     sel_sub = sel.add_subparsers(dest="selector_cmd", required=True, metavar="ACTION")
@@ -255,6 +256,7 @@ def add_commands(sub: Any) -> None:
     pic.add_argument("--scenes", type=int, default=3, help="how many scenes (default: 3)")
     pic.add_argument("--out", default="runs/selector/pictures", help="folder for the PNGs")
     pic.set_defaults(func=_cmd_selector_pictures)
+    return train_sub
 
 
 def add_bench(bench_sub: Any) -> None:

@@ -1,0 +1,73 @@
+"""``vbes train imitation``: Table 1's BC + DAgger baselines."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from vbes.config import from_dict, read_json, to_dict
+
+
+def _cmd_train_imitation(args: argparse.Namespace) -> int:
+    from vbes.baselines.imitation import ImitationConfig, train_imitation
+
+    fields: dict[str, Any] = read_json(Path(args.config)) if args.config else {}
+    flags = {
+        "data": args.data,
+        "inputs": args.inputs,
+        "selector": args.selector,
+        "views": args.views,
+        "dagger_iterations": args.iterations,
+        "scenes_per_iteration": args.scenes,
+        "epochs": args.epochs,
+        "seed": args.seed,
+    }
+    fields.update({k: v for k, v in flags.items() if v is not None})
+    config = from_dict(ImitationConfig, fields, args.config or "imitation")
+    summary = train_imitation(config, args.out, progress=not args.no_progress)
+    final = summary["final_success"]
+    print(
+        f"{summary['label']}: {summary['parameters']:,} parameters, {summary['elapsed_s']:.0f} s; learner on its "
+        f"training scenes {final['rate']:.3f} [{final['ci95_low']:.3f}, {final['ci95_high']:.3f}] (n={final['n']})"
+    )
+    for row in summary["curve"]:
+        print(
+            f"  iteration {row['iteration']} ({row['rollouts']} rollouts): success {row['success']:.3f} "
+            f"(n={row['episodes']}), {row['samples']} samples, loss {row['loss']:.4f}"
+        )
+    print(f"policy: {Path(args.out) / 'policy.pt'}; curve: {Path(args.out) / 'curve.csv'}")
+    print(json.dumps(to_dict(config)))
+    return 0
+
+
+def add_train_imitation(train_sub: Any) -> argparse.ArgumentParser:
+    """``imitation`` under the ``train`` subcommand group."""
+    p = train_sub.add_parser(
+        "imitation",
+        help="train (or resume) a BC + DAgger baseline: Abstract 3D + Image or Contextual 3D",
+        description="Behavior cloning from the library's successful behaviors on the training scenes of a store, "
+        "then DAgger: the learner rolls out, the scene's expert labels every visited state, and the policy is "
+        "retrained on everything. Writes policy.pt, curve.csv (learner success per iteration), state.pt "
+        "(resumable) and summary.json under --out; evaluate it with vbes evaluate --baseline NAME=policy.pt.",
+    )
+    p.add_argument("--data", default=None, help="training scene store (vbes collect)")
+    p.add_argument(
+        "--inputs",
+        choices=["image", "grnn"],
+        default=None,
+        help="image: RGB-D views + GT box (Abstract 3D + Image, default); grnn: a selector's frozen GRNN features "
+        "around the GT box + GT box (Contextual 3D)",
+    )
+    p.add_argument("--selector", default=None, help="grnn: selector checkpoint whose 3D encoder gives the features")
+    p.add_argument("--views", type=int, default=None, help="views the policy sees per scene (default: 3)")
+    p.add_argument("--iterations", type=int, default=None, help="DAgger iterations after BC (default: 3)")
+    p.add_argument("--scenes", type=int, default=None, help="scenes rolled out per iteration (default: all)")
+    p.add_argument("--epochs", type=int, default=None, help="passes over the data after each iteration (default 20)")
+    p.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
+    p.add_argument("--config", default=None, help="JSON file of ImitationConfig fields (flags override it)")
+    p.add_argument("--out", default="runs/imitation", help="run folder (default: runs/imitation)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_train_imitation)
+    return p
