@@ -58,7 +58,13 @@ SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 10.0}
 #: The BC + DAgger baselines at tiny scale: a few scenes, one DAgger iteration.
 TINY_IMITATION: dict[str, Any] = {"dagger_iterations": 1, "scenes_per_iteration": 8, "epochs": 2}
 #: ... and at small scale: every training scene with an expert, 3 DAgger iterations.
-SMALL_IMITATION: dict[str, Any] = {"dagger_iterations": 3, "epochs": 4, "batch_size": 128, "threads": 2}
+SMALL_IMITATION: dict[str, Any] = {
+    "dagger_iterations": 3,
+    "epochs": 3,
+    "batch_size": 128,
+    "image_size": 48,
+    "threads": 2,
+}
 
 #: Grasp Abstract 3D learns from the demonstrations by an unfiltered BC term: with the
 #: Q-filter on (bc_alpha 2.5) it stayed at 0.0 success for 30k steps; without it (bc_alpha

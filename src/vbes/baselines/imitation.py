@@ -163,7 +163,11 @@ class ImitationNet(nn.Module):
         )
 
     def forward(self, obs: dict[str, Tensor], context_input: Tensor) -> Tensor:
-        return self.head(torch.cat([self.state(obs), self.context(context_input)], dim=1))
+        return self.act(obs, self.context(context_input))
+
+    def act(self, obs: dict[str, Tensor], context: Tensor) -> Tensor:
+        """Actions from an already encoded context (constant over an episode: encode it once)."""
+        return self.head(torch.cat([self.state(obs), context.expand(len(obs["observation"]), -1)], dim=1))
 
 
 # ----------------------------------------------------------------------------- context inputs
@@ -240,13 +244,15 @@ class ImitationBehavior(Behavior):
                 f"the env (observation {got}, action {want_act})"
             )
         if self.features is not None:
-            self.context = self.features(self.views, state.box_center)[None]
+            context = self.features(self.views, state.box_center)[None]
         else:
-            self.context = image_input(self.views["rgb"], self.views["depth"], self.config.image_size)[None]
+            context = image_input(self.views["rgb"], self.views["depth"], self.config.image_size)[None]
+        with torch.no_grad():
+            self.context = self.net.context(context)
 
     @torch.no_grad()
     def act(self, state: AbstractState) -> np.ndarray:
-        return self.net(obs_tensors([state]), self.context)[0].numpy()
+        return self.net.act(obs_tensors([state]), self.context)[0].numpy()
 
 
 def obs_tensors(states: list[AbstractState]) -> dict[str, Tensor]:
@@ -426,14 +432,15 @@ class Trainer:
         teacher = self.library[expert.behavior]
         state = raw.abstract_state(True)
         teacher.reset(state, raw.config.control)
-        context = self.context(expert.scene, draw)[None].float()
+        with torch.no_grad():
+            context = self.net.context(self.context(expert.scene, draw)[None].float())
         info: dict[str, Any] = {"is_success": 0.0}
         while True:
             label = teacher.act(state)
             samples.add(state, label, expert.scene)
             if learner:
                 with torch.no_grad():
-                    action = self.net(obs_tensors([state]), context)[0].numpy()
+                    action = self.net.act(obs_tensors([state]), context)[0].numpy()
             else:
                 action = label
             _, _, terminated, truncated, info = env.step(action)
