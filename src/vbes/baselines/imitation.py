@@ -223,7 +223,7 @@ class ImitationBehavior(Behavior):
 
     def _load(self) -> None:
         if not hasattr(self, "net"):
-            self.net, self.config, self.grid = load_imitation(self.params.checkpoint)
+            self.net, self.config, _ = load_imitation(self.params.checkpoint)
             self.features = GridFeatures(str(self.config.selector)) if self.config.inputs == "grnn" else None
 
     def see(self, views: dict[str, np.ndarray]) -> None:
