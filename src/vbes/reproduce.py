@@ -52,8 +52,11 @@ class Scale:
     """ImitationConfig fields of the two BC + DAgger baselines (Abstract 3D + Image, Contextual 3D)."""
 
 
-#: Each ablation run of the small scale stops after 10 minutes (the selector's limit is 30).
-SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 10.0}
+#: The small scale trains by step budgets, not wall-clock limits, so a shared machine gives
+#: the same networks, only later: the selector its preset's 6,000 steps, each ablation run 4,000
+#: (an idle machine: 2D ~7 min, pretrain ~11 min, keys ~8 min; BENCHMARKS.md).
+SMALL_SELECTOR: dict[str, Any] = {"time_limit_min": None}
+SMALL_ABLATIONS: dict[str, Any] = {"steps": 4000}
 
 #: The BC + DAgger baselines at tiny scale: a few scenes, one DAgger iteration.
 TINY_IMITATION: dict[str, Any] = {"dagger_iterations": 1, "scenes_per_iteration": 8, "epochs": 2}
@@ -97,7 +100,7 @@ SCALES: dict[tuple[str, str], Scale] = {
         10,
         3,
         "small",
-        {},
+        SMALL_SELECTOR,
         3,
         ablations=SMALL_ABLATIONS,
         imitation=SMALL_IMITATION,
@@ -125,7 +128,15 @@ SCALES: dict[tuple[str, str], Scale] = {
     ),
     # every push behavior on 4 scenes per configuration: 5 random ones on 2 gave AUC 0.66 (BENCHMARKS.md)
     ("push", "small"): Scale(
-        "push-small", "push-zoo", None, 4, "small", {}, 3, ablations=SMALL_ABLATIONS, imitation=SMALL_IMITATION
+        "push-small",
+        "push-zoo",
+        None,
+        4,
+        "small",
+        SMALL_SELECTOR,
+        3,
+        ablations=SMALL_ABLATIONS,
+        imitation=SMALL_IMITATION,
     ),
     ("push", "paper"): Scale("push-paper", "push-zoo", 5, 3, "paper", {}, 3),
 }
