@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -161,6 +162,65 @@ def test_top_grasp_lifts_a_can_and_a_side_grasp_lifts_a_bowl_by_its_rim():
     assert result.success, result
     # and the same bowl defeats a top-centre grasp: fingers cannot span it
     assert not run_episode(env, lib["top-y000-d10"], seed=3, options={"object": bowl.scaled(1.5)}).success
+    env.close()
+
+
+def test_the_feedback_form_of_a_grasp_reads_its_phase_off_the_state():
+    """DAgger's teacher: the same targets, the phase from where the gripper, fingers and object
+    are, so a state the phase machine never reached gets the action that state calls for."""
+    from vbes.sim.env import ControlConfig
+
+    top = {b.name: b for b in build_library(grasp_library_spec())}["top-y090-d23"]
+    s = _state([1.3, 0.8, 0.45], [0.04, 0.03, 0.05], [1.2, 0.7, 0.65])
+    control = ControlConfig(orientation="absolute")
+    top.reset(s, control)
+    # the start: same as the phase machine (to the pre-grasp, fingers open)
+    assert np.allclose(top.feedback(s), top.act(s))
+    # fingers closed on nothing, far above the object: reopen and go to the pre-grasp
+    top.reset(s, control)
+    for _ in range(80):  # the phase machine times out of its phases meanwhile
+        top.act(s)
+    assert top.phase in ("close", "carry", "hold")
+    closed_far = dataclasses.replace(s, finger_pos=np.array([0.01, 0.01]))
+    a = top.feedback(closed_far)
+    assert top.phase == "pregrasp" and a[-1] == 1.0
+    assert np.dot(a[:3], top.pre - s.grip_pos) > 0
+    # at the grasp point, fingers open: close and hold still
+    at = dataclasses.replace(s, grip_pos=top.grasp.copy(), grip_rot=top.rotation.copy())
+    a = top.feedback(at)
+    assert top.phase == "close" and a[-1] == -1.0 and np.allclose(a[:3], 0.0, atol=1e-6)
+    # ... fingers closed on the object and still: carry towards the goal
+    a = top.feedback(dataclasses.replace(at, finger_pos=np.array([0.03, 0.03])))
+    assert top.phase == "carry" and a[-1] == -1.0 and np.dot(a[:3], top.carry - top.grasp) > 0
+    # the object lifted in closed fingers, anywhere: keep carrying
+    lifted = dataclasses.replace(
+        s,
+        grip_pos=s.grip_pos + [0.0, 0.0, 0.1],
+        finger_pos=np.array([0.03, 0.03]),
+        object_centroid=s.object_centroid + [0.0, 0.0, 0.05],
+    )
+    assert top.feedback(lifted)[-1] == -1.0 and top.phase == "carry"
+
+
+def test_the_feedback_form_grasps_as_the_phase_machine_does():
+    from vbes.objects.model import default_objects
+
+    env = gym.make(ENV_IDS["grasp"])
+    raw = env.unwrapped
+    top = {b.name: b for b in build_library(grasp_library_spec())}["top-y000-d10"]
+    env.reset(seed=3, options={"object": default_objects()[1]})
+    state = raw.abstract_state(True)
+    top.reset(state, raw.config.control)
+    phases = []
+    while True:
+        _, _, terminated, truncated, info = env.step(top.feedback(state))
+        state = raw.abstract_state(True)
+        phases.append(top.phase)
+        if terminated or truncated:
+            break
+    assert info["is_success"] and info["distance"] < 0.05
+    first = {p: phases.index(p) for p in ("pregrasp", "approach", "close", "carry")}
+    assert first["pregrasp"] < first["approach"] < first["close"] < first["carry"]
     env.close()
 
 

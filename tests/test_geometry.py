@@ -100,3 +100,11 @@ def test_box_projection_contains_corners():
     uvz = geometry.project(K, pose, geometry.box_corners(np.zeros(3), np.full(3, 0.05)))
     assert np.all(uvz[:, 0] >= rect[0] - 1e-9) and np.all(uvz[:, 0] <= rect[2] + 1e-9)
     assert rect[0] < 64 < rect[2] and rect[1] < 64 < rect[3]
+
+
+def test_point_on_segment_against_hand_values():
+    a, b = np.array([0.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0])
+    assert geometry.point_on_segment(np.array([0.5, 1.0, 0.0]), a, b) == pytest.approx((0.25, 1.0))
+    assert geometry.point_on_segment(np.array([-1.0, 0.0, 1.0]), a, b) == pytest.approx((0.0, 2**0.5))
+    assert geometry.point_on_segment(np.array([3.0, 0.0, 0.0]), a, b) == pytest.approx((1.0, 1.0))
+    assert geometry.point_on_segment(np.array([1.0, 2.0, 0.0]), a, a) == pytest.approx((0.0, 5**0.5))

@@ -7,6 +7,7 @@ scene), a 3-camera 64 x 64 rig, one or two DAgger iterations over a handful of s
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from vbes.baselines.imitation import (
     ImitationBehavior,
     ImitationConfig,
     ImitationParams,
+    Samples,
     Trainer,
     load_imitation,
     scene_experts,
@@ -96,7 +98,8 @@ def test_bc_then_dagger_curve_and_outputs(image_run, store):
     assert curve[0]["success"] == 1.0 and curve[0]["episodes"] == summary["experts"]
     steps = curve[0]["samples"] // curve[0]["episodes"]
     assert steps == 50  # push episodes: every step of every expert episode is a sample
-    assert curve[1]["samples"] == 2 * curve[0]["samples"]  # DAgger aggregates the learner's states
+    # DAgger aggregates the learner's states (its episodes end early where it pushes the object off)
+    assert curve[0]["samples"] + curve[1]["episodes"] <= curve[1]["samples"] <= 2 * curve[0]["samples"]
     assert (out / "policy.pt").is_file() and (out / "curve.csv").read_text().count("\n") == 3
     net, config, grid = load_imitation(str(out / "policy.pt"))
     assert grid is None and config.inputs == "image" and (net.n_obs, net.n_act) == (38, 4)
@@ -123,6 +126,56 @@ def test_cloning_pulls_the_policy_to_the_expert_actions(image_run):
         fresh_loss = torch.nn.functional.mse_loss(fresh(obs, ctx), target)
     assert summary["curve"][-1]["loss"] < 0.5 * fresh_loss
     assert trained_loss < fresh_loss
+
+
+def summary_store(out: Path) -> str:
+    return json.loads((out / "config.json").read_text())["data"]
+
+
+def test_the_kept_policy_is_the_best_fit_on_the_training_scenes(image_run):
+    out, summary = image_run
+    learner = [row["success"] for row in summary["curve"] if row["rollouts"] == "learner"]
+    measured = [*learner, summary["last_fit_success"]["rate"]]  # fits after iterations 0 .. last
+    assert summary["final_success"]["rate"] == max(measured)
+    assert summary["kept_fit"] == measured.index(max(measured))
+    # every behavior ran on every scene of this store: nothing to search, the stored experts stay
+    stored = {str(e.scene): e.behavior for e in Trainer(ImitationConfig(data=str(summary_store(out)))).experts}
+    assert json.loads((out / "experts.json").read_text()) == stored
+
+
+def test_expert_search_prefers_more_reliable_behaviors_the_trials_did_not_run(store, monkeypatch):
+    trainer = Trainer(ImitationConfig(data=str(store), expert_search=2))
+    trainer.prior = np.array([0.9, 0.2, 0.6])
+    e = trainer.experts[0]
+    trainer.experts = [dataclasses.replace(e, behavior=1, tried=[1])]
+    calls = []
+
+    def succeeds(expert, behavior):
+        calls.append(behavior)
+        return behavior == 2
+
+    monkeypatch.setattr(trainer, "succeeds", succeeds)
+    [found] = trainer.search_experts()
+    assert calls == [0, 2] and found.behavior == 2  # most reliable first, the first success kept
+    calls.clear()
+    trainer.config.expert_search = 1
+    assert trainer.search_experts()[0].behavior == 1 and calls == [0]  # the budget: stays with the stored one
+    trainer.experts = [dataclasses.replace(e, behavior=0, tried=[0])]
+    calls.clear()
+    assert trainer.search_experts()[0].behavior == 0 and calls == []  # nothing more reliable to try
+
+
+def test_a_batch_encodes_one_context_per_scene(image_run, store):
+    out, _ = image_run
+    config = ImitationConfig(data=str(store), inputs="image", views=2, epochs=1, batch_size=8, scenes_per_batch=2)
+    trainer = Trainer(config)
+    state = torch.load(out / "state.pt", map_location="cpu", weights_only=False)
+    samples = Samples.of(state["samples"])
+    seen = []
+    trainer.net.context.register_forward_hook(lambda module, inputs, output: seen.append(len(inputs[0])))
+    trainer.fit(samples, 1)
+    n = len(samples.action)
+    assert max(seen) <= 2 and sum(seen) >= n / 4  # <= 2 scenes per batch of 8 samples (4 from each)
 
 
 def test_a_finished_run_resumes_without_new_rollouts_and_refuses_another_config(image_run, store):

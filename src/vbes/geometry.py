@@ -234,6 +234,14 @@ def angle_between_rotations(r1: np.ndarray, r2: np.ndarray) -> float:
     return math.acos(float(np.clip(cos, -1.0, 1.0)))
 
 
+def point_on_segment(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Where ``point``'s nearest point on the segment ``a``-``b`` lies (0 at ``a``, 1 at ``b``)
+    and how far ``point`` is from it (metres)."""
+    ab, ap = np.asarray(b, float) - a, np.asarray(point, float) - a
+    t = float(np.clip(ap @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0))
+    return t, float(np.linalg.norm(ap - t * ab))
+
+
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Wrap an angle to [-pi, pi)."""
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi

@@ -60,11 +60,12 @@ SMALL_ABLATIONS: dict[str, Any] = {"steps": 4000}
 
 #: The BC + DAgger baselines at tiny scale: a few scenes, one DAgger iteration.
 TINY_IMITATION: dict[str, Any] = {"dagger_iterations": 1, "scenes_per_iteration": 8, "epochs": 2}
-#: ... and at small scale: every training scene with an expert, 3 DAgger iterations.
+#: ... and at small scale: every training scene with an expert, 3 DAgger iterations, 20 epochs
+#: after each (grasp: ~10 minutes per baseline on 2 cores; BENCHMARKS.md).
 SMALL_IMITATION: dict[str, Any] = {
     "dagger_iterations": 3,
-    "epochs": 3,
-    "batch_size": 128,
+    "epochs": 20,
+    "batch_size": 256,
     "image_size": 48,
     "threads": 2,
 }
@@ -355,7 +356,7 @@ def reproduce(
         result = {}
         for name, config in imitation_configs.items():
             summary = train_imitation(config, out / "baselines" / name, progress=progress)
-            keep = ("label", "parameters", "experts", "final_success", "elapsed_s")
+            keep = ("label", "parameters", "experts", "kept_fit", "final_success", "elapsed_s")
             result[name] = {k: summary[k] for k in keep}
         return result
 

@@ -19,6 +19,7 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
         "inputs": args.inputs,
         "selector": args.selector,
         "views": args.views,
+        "expert_search": args.expert_search,
         "dagger_iterations": args.iterations,
         "scenes_per_iteration": args.scenes,
         "epochs": args.epochs,
@@ -29,8 +30,9 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
     summary = train_imitation(config, args.out, progress=not args.no_progress)
     final = summary["final_success"]
     print(
-        f"{summary['label']}: {summary['parameters']:,} parameters, {summary['elapsed_s']:.0f} s; learner on its "
-        f"training scenes {final['rate']:.3f} [{final['ci95_low']:.3f}, {final['ci95_high']:.3f}] (n={final['n']})"
+        f"{summary['label']}: {summary['parameters']:,} parameters, {summary['elapsed_s']:.0f} s; kept the fit after "
+        f"iteration {summary['kept_fit']}: on its training scenes {final['rate']:.3f} "
+        f"[{final['ci95_low']:.3f}, {final['ci95_high']:.3f}] (n={final['n']})"
     )
     for row in summary["curve"]:
         print(
@@ -48,8 +50,9 @@ def add_train_imitation(train_sub: Any) -> argparse.ArgumentParser:
         "imitation",
         help="train (or resume) a BC + DAgger baseline: Abstract 3D + Image or Contextual 3D",
         description="Behavior cloning from the library's successful behaviors on the training scenes of a store, "
-        "then DAgger: the learner rolls out, the scene's expert labels every visited state, and the policy is "
-        "retrained on everything. Writes policy.pt, curve.csv (learner success per iteration), state.pt "
+        "then DAgger: the learner rolls out, the scene's expert labels every visited state (by its feedback form), "
+        "and the policy is retrained on everything; policy.pt is the best fit on the training scenes. Writes "
+        "policy.pt, curve.csv (learner success per iteration), experts.json, state.pt "
         "(resumable) and summary.json under --out; evaluate it with vbes evaluate --baseline NAME=policy.pt.",
     )
     p.add_argument("--data", default=None, help="training scene store (vbes collect)")
@@ -61,6 +64,13 @@ def add_train_imitation(train_sub: Any) -> argparse.ArgumentParser:
         "around the GT box + GT box (Contextual 3D)",
     )
     p.add_argument("--selector", default=None, help="grnn: selector checkpoint whose 3D encoder gives the features")
+    p.add_argument(
+        "--expert-search",
+        type=int,
+        default=None,
+        help="per scene, roll out up to this many behaviors more reliable than its stored expert; the first that "
+        "succeeds becomes the expert (default: 3)",
+    )
     p.add_argument("--views", type=int, default=None, help="views the policy sees per scene (default: 3)")
     p.add_argument("--iterations", type=int, default=None, help="DAgger iterations after BC (default: 3)")
     p.add_argument("--scenes", type=int, default=None, help="scenes rolled out per iteration (default: all)")

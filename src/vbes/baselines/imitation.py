@@ -14,18 +14,24 @@ training success when several did), run from the same start towards the same goa
 
 The algorithm, top to bottom in :func:`train_imitation`: iteration 0 rolls out the experts
 and clones their actions; each DAgger iteration then rolls out the learner alone (beta = 0
-after the first iteration, the variant of Ross et al.'s analysis), asks the expert (its phase
-machine fed the learner's states) for the action at every visited state, aggregates, and
-retrains on everything. Those learner rollouts are the training curve: success on the
-training scenes per iteration. Every iteration ends with a checkpoint; a rerun resumes.
+after the first iteration, the variant of Ross et al.'s analysis), asks the expert for the
+action at every visited state, aggregates, and retrains on everything. The expert labels a
+learner's state by its feedback form (:meth:`Behavior.feedback`: a grasp controller's phase
+read off the state): its phase machine fed the learner's states would time out of phases the
+learner never reached and label those states with actions no state explains (measured: that
+expert made the learner worse with every DAgger iteration, BENCHMARKS.md). Those learner
+rollouts are the training curve: success on the training scenes per iteration. Every
+iteration ends with a checkpoint; a rerun resumes.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Literal
@@ -58,6 +64,10 @@ class ImitationConfig:
     (Contextual 3D)."""
     selector: str | None = None
     """grnn: the selector checkpoint whose (frozen) 3D encoder gives the features."""
+    expert_search: int = 3
+    """Per scene, up to this many library behaviors more reliable than its stored expert (the
+    most reliable that succeeded among those its trials tried) are rolled out, and the first
+    that succeeds becomes the expert: fewer distinct experts, a less multimodal target."""
     views: int = 3
     """Views per scene the policy sees (drawn anew for every rollout and batch item)."""
     image_size: int = 64
@@ -71,6 +81,8 @@ class ImitationConfig:
     epochs: int = 20
     """Passes over the aggregated data after each iteration."""
     batch_size: int = 256
+    scenes_per_batch: int = 8
+    """A batch holds samples of this many scenes, so it encodes only this many contexts."""
     lr: float = 1e-3
     seed: int = 0
     threads: int = 1
@@ -79,11 +91,14 @@ class ImitationConfig:
         require(bool(self.data), "imitation.data", "a scene store (vbes collect)", self.data)
         require(self.inputs in ("image", "grnn"), "imitation.inputs", "image or grnn", self.inputs)
         require(self.inputs != "grnn" or bool(self.selector), "imitation.selector", "a checkpoint for grnn", None)
+        require(self.expert_search >= 0, "imitation.expert_search", "an integer >= 0", self.expert_search)
         require(self.views >= 1, "imitation.views", "an integer >= 1", self.views)
         require(self.image_size >= 16, "imitation.image_size", "an integer >= 16", self.image_size)
         require(self.dagger_iterations >= 0, "imitation.dagger_iterations", ">= 0", self.dagger_iterations)
         require(self.epochs >= 1, "imitation.epochs", "an integer >= 1", self.epochs)
         require(self.batch_size >= 1, "imitation.batch_size", "an integer >= 1", self.batch_size)
+        g = self.scenes_per_batch
+        require(1 <= g <= self.batch_size, "imitation.scenes_per_batch", "an integer in 1..batch_size", g)
         n = self.scenes_per_iteration
         require(n is None or n >= 1, "imitation.scenes_per_iteration", "an integer >= 1 (or null)", n)
 
@@ -166,7 +181,8 @@ class ImitationNet(nn.Module):
         return self.act(obs, self.context(context_input))
 
     def act(self, obs: dict[str, Tensor], context: Tensor) -> Tensor:
-        """Actions from an already encoded context (constant over an episode: encode it once)."""
+        """Actions from already encoded contexts (one per row, or one for all: an episode's is
+        constant, so it is encoded once)."""
         return self.head(torch.cat([self.state(obs), context.expand(len(obs["observation"]), -1)], dim=1))
 
 
@@ -296,6 +312,8 @@ class SceneExpert:
     plan: dict[str, Any]
     behavior: int
     trial_seed: int
+    tried: list[int] = field(default_factory=list)
+    """The behaviors the scene's trials ran (the store knows their outcomes)."""
 
 
 @dataclass
@@ -340,26 +358,41 @@ def store_plan(store_path: str, header: dict[str, Any], catalogue: Any) -> list[
     return plan
 
 
-def scene_experts(store_path: str, plan: list[Any], prior: np.ndarray | None = None) -> list[SceneExpert]:
-    """Per committed training scene, its expert: the successful trial's behavior with the
-    highest training success (ties: library order). Scenes where nothing succeeded have none."""
-    from vbes.data.schema import SPLITS
+def training_prior(store_path: str) -> np.ndarray:
+    """Each behavior's success rate over the store's committed training trials."""
     from vbes.data.store import SceneStore
 
     store = SceneStore.open(Path(store_path))
-    committed = np.asarray(store.committed, np.int64)
+    train = _training_scenes(store, store_path)
+    behavior = store.array("trials/behavior")[:].astype(np.int64)[train].ravel()
+    success = store.array("trials/success")[:][train].ravel().astype(np.float64)
+    n = len(store.header["behaviors"])
+    wins, counts = np.zeros(n), np.zeros(n)
+    np.add.at(counts, behavior, 1.0)
+    np.add.at(wins, behavior, success)
+    return wins / np.maximum(counts, 1.0)
+
+
+def _training_scenes(store: Any, store_path: str) -> list[int]:
+    from vbes.data.schema import SPLITS
+
     split = store.array("scenes/split")[:]
-    train = [int(s) for s in committed if SPLITS[int(split[s])] == "train"]
+    train = [int(s) for s in np.asarray(store.committed, np.int64) if SPLITS[int(split[s])] == "train"]
     if not train:
         raise ConfigError(f"imitation.data: {store_path} has no committed training scenes")
+    return train
+
+
+def scene_experts(store_path: str, plan: list[Any], prior: np.ndarray | None = None) -> list[SceneExpert]:
+    """Per committed training scene, its expert: the successful trial's behavior with the
+    highest training success (ties: library order). Scenes where nothing succeeded have none."""
+    from vbes.data.store import SceneStore
+
+    store = SceneStore.open(Path(store_path))
+    train = _training_scenes(store, store_path)
     behavior = store.array("trials/behavior")[:].astype(np.int64)
     success = store.array("trials/success")[:]
-    n = len(store.header["behaviors"])
-    if prior is None:
-        wins, counts = np.zeros(n), np.zeros(n)
-        np.add.at(counts, behavior[train].ravel(), 1.0)
-        np.add.at(wins, behavior[train].ravel(), success[train].ravel().astype(np.float64))
-        prior = wins / np.maximum(counts, 1.0)
+    prior = training_prior(store_path) if prior is None else prior
     experts = []
     for s in train:
         won = [t for t in range(behavior.shape[1]) if success[s, t]]
@@ -368,7 +401,7 @@ def scene_experts(store_path: str, plan: list[Any], prior: np.ndarray | None = N
         t = max(won, key=lambda t: (prior[behavior[s, t]], -behavior[s, t]))
         p = plan[s]
         scene = {"object": p.object, "scale": p.scale, "yaw": p.yaw, "pose": p.pose, "xy": p.xy, "seed": p.seed}
-        experts.append(SceneExpert(s, scene, int(behavior[s, t]), int(p.trial_seeds[t])))
+        experts.append(SceneExpert(s, scene, int(behavior[s, t]), int(p.trial_seeds[t]), list(p.behaviors)))
     if not experts:
         raise ConfigError(f"imitation.data: no training scene of {store_path} has a successful trial to imitate")
     return experts
@@ -389,7 +422,8 @@ class Trainer:
             Job(header["library"]["task"], header["catalogue"], header["library"], header["env"], header["views"]),
             worker_process=False,
         )
-        self.experts = scene_experts(config.data, store_plan(config.data, header, self.worker.catalogue))
+        self.prior = training_prior(config.data)
+        self.experts = scene_experts(config.data, store_plan(config.data, header, self.worker.catalogue), self.prior)
         self.library = build_library(from_dict(LibrarySpec, header["library"], "library"))
         self.n_views = int(header["views"])
         require(config.views <= self.n_views, "imitation.views", f"at most the store's {self.n_views}", config.views)
@@ -400,6 +434,28 @@ class Trainer:
         self.net = ImitationNet(config, n_obs, n_act, self.features.shape if self.features else None)
         self.optim = torch.optim.Adam(self.net.parameters(), lr=config.lr)
         self.contexts: dict[tuple[int, int], Tensor] = {}
+
+    def succeeds(self, expert: SceneExpert, behavior: int) -> bool:
+        """Whether library behavior ``behavior`` succeeds from the scene's start towards the
+        expert trial's goal."""
+        from vbes.behaviors.runner import run_episode
+
+        options = self.worker.reset(expert.plan)
+        return run_episode(self.worker.env, self.library[behavior], expert.trial_seed, options).success
+
+    def search_experts(self) -> list[SceneExpert]:
+        """Each scene's expert after trying up to ``expert_search`` more reliable behaviors
+        its trials did not run (most reliable first; the first that succeeds is kept)."""
+        order = [int(b) for b in np.argsort(-self.prior, kind="stable")]
+        found = []
+        for e in self.experts:
+            better = [b for b in order if self.prior[b] > self.prior[e.behavior] and b not in e.tried]
+            for b in better[: self.config.expert_search]:
+                if self.succeeds(e, b):
+                    e = dataclasses.replace(e, behavior=b)
+                    break
+            found.append(e)
+        return found
 
     def views(self, scene: int, draw: int) -> dict[str, np.ndarray]:
         """``config.views`` stored views of ``scene``, drawn by (seed, scene, draw)."""
@@ -425,7 +481,7 @@ class Trainer:
     def rollout(self, expert: SceneExpert, learner: bool, draw: int, samples: Samples) -> bool:
         """One episode from the scene's start towards the expert trial's goal, acting with the
         expert (``learner=False``) or the learner; every visited state is labelled with the
-        expert's action. Returns success."""
+        expert's action (its feedback form on the learner's states). Returns success."""
         env, raw = self.worker.env, self.worker.env.unwrapped
         options = self.worker.reset(expert.plan)
         env.reset(seed=expert.trial_seed, options=options)
@@ -436,7 +492,7 @@ class Trainer:
             context = self.net.context(self.context(expert.scene, draw)[None].float())
         info: dict[str, Any] = {"is_success": 0.0}
         while True:
-            label = teacher.act(state)
+            label = teacher.feedback(state) if learner else teacher.act(state)
             samples.add(state, label, expert.scene)
             if learner:
                 with torch.no_grad():
@@ -449,9 +505,11 @@ class Trainer:
                 return bool(info["is_success"])
 
     def fit(self, data: Samples, iteration: int) -> float:
-        """``epochs`` passes of MSE to the expert actions over all aggregated samples."""
+        """``epochs`` passes of MSE to the expert actions over all aggregated samples. A batch
+        takes ``batch_size / scenes_per_batch`` samples from each of ``scenes_per_batch``
+        scenes, each scene seen through one of the view draws rolled out so far, so the
+        context network runs once per scene, not once per sample."""
         arr = data.arrays()
-        n = len(arr["action"])
         gen = torch.Generator().manual_seed(self.config.seed * 1000 + iteration)
         obs = {
             "observation": torch.as_tensor(arr["observation"]),
@@ -459,19 +517,29 @@ class Trainer:
             "desired_goal": torch.as_tensor(arr["desired"]),
         }
         target = torch.as_tensor(arr["action"])
-        scenes = arr["scene"]
+        scenes = torch.as_tensor(arr["scene"])
+        per_scene = max(1, self.config.batch_size // self.config.scenes_per_batch)
+        by_scene = [torch.nonzero(scenes == s).flatten() for s in torch.unique(scenes)]
         loss = torch.zeros(())
         self.net.train()
         for _ in range(self.config.epochs):
-            order = torch.randperm(n, generator=gen)
-            for start in range(0, n, self.config.batch_size):
-                idx = order[start : start + self.config.batch_size]
-                # each item sees its scene through one of the view draws rolled out so far
-                draws = torch.randint(iteration + 1, (len(idx),), generator=gen).tolist()
-                ctx = torch.stack(
-                    [self.context(int(scenes[i]), d) for i, d in zip(idx.tolist(), draws, strict=True)]
+            pieces = [
+                idx[order[i : i + per_scene]]
+                for idx in by_scene
+                for order in [torch.randperm(len(idx), generator=gen)]
+                for i in range(0, len(idx), per_scene)
+            ]
+            shuffled = torch.randperm(len(pieces), generator=gen).tolist()
+            for start in range(0, len(pieces), self.config.scenes_per_batch):
+                group = [pieces[k] for k in shuffled[start : start + self.config.scenes_per_batch]]
+                draws = torch.randint(iteration + 1, (len(group),), generator=gen).tolist()
+                inputs = torch.stack(
+                    [self.context(int(scenes[g[0]]), d) for g, d in zip(group, draws, strict=True)]
                 ).float()
-                pred = self.net({k: v[idx] for k, v in obs.items()}, ctx)
+                context = self.net.context(inputs)
+                idx = torch.cat(group)
+                rows = torch.cat([torch.full((len(g),), k) for k, g in enumerate(group)])
+                pred = self.net.act({k: v[idx] for k, v in obs.items()}, context[rows])
                 loss = nnf.mse_loss(pred, target[idx])
                 self.optim.zero_grad()
                 loss.backward()
@@ -482,8 +550,10 @@ class Trainer:
 
 def train_imitation(config: ImitationConfig, out: str | Path, progress: bool = True) -> dict[str, Any]:
     """BC on expert rollouts, then ``dagger_iterations`` of learner rollouts labelled by the
-    experts, each followed by retraining; resumable per iteration. Writes ``policy.pt``,
-    ``curve.csv``, ``samples.npz`` and ``summary.json`` under ``out``."""
+    experts, each followed by retraining; resumable per iteration. Each learner pass measures
+    the network of the previous fit; ``policy.pt`` is the best of them on the training scenes
+    (DAgger returns the best policy of its sequence, Ross et al., 2011). Writes ``policy.pt``,
+    ``curve.csv``, ``state.pt``, ``experts.json`` and ``summary.json`` under ``out``."""
     from tqdm import tqdm
 
     config = from_dict(ImitationConfig, to_dict(config), "imitation")
@@ -500,13 +570,28 @@ def train_imitation(config: ImitationConfig, out: str | Path, progress: bool = T
     else:
         atomic_write_bytes(config_path, json.dumps(to_dict(config), indent=1).encode())
     trainer = Trainer(config)
+    experts_path = out / "experts.json"
+    if experts_path.is_file():
+        chosen = {int(k): v for k, v in json.loads(experts_path.read_text()).items()}
+        trainer.experts = [dataclasses.replace(e, behavior=chosen[e.scene]) for e in trainer.experts]
+    else:
+        trainer.experts = trainer.search_experts()
+        atomic_write_bytes(experts_path, json.dumps({e.scene: e.behavior for e in trainer.experts}).encode())
     state_path, curve_path = out / "state.pt", out / "curve.csv"
     data, curve, done = Samples(), [], 0
+    best: dict[str, Any] = {"success": -1.0}
     if state_path.is_file():
         state = torch.load(state_path, map_location="cpu", weights_only=False)
         trainer.net.load_state_dict(state["net"])
         trainer.optim.load_state_dict(state["optim"])
         data, curve, done = Samples.of(state["samples"]), state["curve"], state["iterations_done"]
+        best = state["best"]
+
+    def keep_if_best(rate: Rate, fitted_after: int) -> None:
+        if rate.value > best["success"]:
+            net = {k: v.clone() for k, v in trainer.net.state_dict().items()}
+            best.update(success=rate.value, rate=rate.as_dict(), fitted_after=fitted_after, net=net)
+
     experts = trainer.experts
     started = time.perf_counter()
     for iteration in range(done, config.dagger_iterations + 1):
@@ -522,6 +607,8 @@ def train_imitation(config: ImitationConfig, out: str | Path, progress: bool = T
         for e in tqdm(chosen, desc=desc, unit="episode", disable=not progress):
             wins += trainer.rollout(e, learner, iteration, data)
         rate = Rate(wins, len(chosen))
+        if learner:
+            keep_if_best(rate, iteration - 1)
         loss = trainer.fit(data, iteration)
         curve.append(
             {
@@ -544,21 +631,27 @@ def train_imitation(config: ImitationConfig, out: str | Path, progress: bool = T
                 "samples": data.arrays(),
                 "curve": curve,
                 "iterations_done": iteration + 1,
+                "best": best,
             },
             buf,
         )
         atomic_write_bytes(state_path, buf.getvalue())
         _write_curve(curve_path, curve)
-    # the learner's success after the last retraining: one more learner pass, not aggregated
-    final = Rate(sum(trainer.rollout(e, True, config.dagger_iterations + 1, Samples()) for e in experts), len(experts))
+    # the network of the last fit: one more learner pass, not aggregated
+    last = Rate(sum(trainer.rollout(e, True, config.dagger_iterations + 1, Samples()) for e in experts), len(experts))
+    keep_if_best(last, config.dagger_iterations)
+    trainer.net.load_state_dict(best["net"])
     save_imitation(out / "policy.pt", trainer.net, config)
     params = sum(p.numel() for p in trainer.net.parameters())
     summary = {
         "label": LABELS[config.inputs],
         "parameters": params,
         "experts": len(experts),
+        "expert_behaviors": dict(Counter(trainer.library[e.behavior].name for e in experts).most_common()),
         "curve": curve,
-        "final_success": final.as_dict(),
+        "last_fit_success": last.as_dict(),
+        "kept_fit": best["fitted_after"],
+        "final_success": best["rate"],
         "elapsed_s": round(time.perf_counter() - started, 1),
     }
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=1).encode())

@@ -54,6 +54,12 @@ class Behavior(ABC):
     def act(self, state: AbstractState) -> np.ndarray:
         """The action for this step."""
 
+    def feedback(self, state: AbstractState) -> np.ndarray:
+        """The action at ``state`` read off that state alone, for a teacher labelling states
+        some other policy visited (DAgger). A memoryless behavior (a learned policy) already
+        is one; a behavior with internal phases overrides this."""
+        return self.act(state)
+
     @property
     def done(self) -> bool:
         """True once the behavior has nothing more to do (the env may still be running)."""

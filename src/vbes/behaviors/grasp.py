@@ -9,6 +9,9 @@ plane, onto that side's top edge, fingers closing across the wall (roll 90 deg).
 
 Phases: open, to the pre-grasp 8 cm back along the approach axis (once the wrist has turned);
 approach; close; carry by (goal - box centre); hold until the episode ends.
+:meth:`GraspController.feedback` is the same controller with the phase read off the state
+(where the gripper is, the fingers, the object's height) instead of remembered, so it can
+label the states of another policy (the DAgger teacher of the imitation baselines).
 """
 
 from __future__ import annotations
@@ -22,8 +25,20 @@ import numpy as np
 from vbes import geometry
 from vbes.behaviors.base import Behavior, BehaviorSpec, LibrarySpec, register
 from vbes.config import require
-from vbes.sim.env import AbstractState, ControlConfig
+from vbes.sim.env import AbstractState, ControlConfig, unpack_observation
 from vbes.sim.scripted import pose_action
+
+#: feedback(): the object is held once it is ``LIFTED`` metres above where it rested with the
+#: fingers closed past ``GRIPPING`` (both fingers together, metres; 0.1 is fully open).
+LIFTED = 0.01
+GRIPPING = 0.095
+#: ... the grip has reached the grasp point within ``AT_GRASP`` metres, or stalled (slower
+#: than ``STALLED`` m/s) on the second half of its approach; the fingers have stopped when both
+#: move slower than ``SETTLED`` m/s; the grip is on the approach line within ``ON_LINE`` metres.
+AT_GRASP = 0.012
+STALLED = 0.05
+SETTLED = 0.01
+ON_LINE = 0.015
 
 SIDE_YAW = {"right": math.pi / 2, "left": -math.pi / 2, "far": math.pi}
 SIDE_DIR = {"right": (0.0, -1.0), "left": (0.0, 1.0), "far": (1.0, 0.0)}
@@ -94,6 +109,7 @@ class GraspController(Behavior):
         self.pre = self.grasp - approach * p.pregrasp
         self.carry = self.grasp + (state.goal - state.box_center)
         self.phase, self.steps_in_phase = "pregrasp", 0
+        self.rest_center, self.rest_z = state.box_center.copy(), float(state.object_centroid[2])
 
     @property
     def done(self) -> bool:
@@ -126,6 +142,40 @@ class GraspController(Behavior):
         }[self.phase]
         if step == 0.0:
             target, step = state.grip_pos, None  # hold still while the fingers close
+        return pose_action(self.control, state, target, *self.angles, fingers=fingers, max_step=step)
+
+    def feedback(self, state: AbstractState) -> np.ndarray:
+        """The phase from the state: carry once the object is lifted in closed fingers, or once
+        the fingers have closed and stopped at the grasp point; close at the grasp point (or
+        where the approach stalled); approach when on the approach line, turned, fingers open;
+        otherwise (re)open and go to the pre-grasp, aiming anew if the object has moved."""
+        opening = float(np.sum(state.finger_pos))
+        finger_speed, grip_speed = 0.0, 0.0
+        if state.observation is not None:
+            obs = unpack_observation(state.observation)
+            finger_speed = float(np.abs(obs["finger_vel"]).max())
+            grip_speed = float(np.linalg.norm(obs["grip_linvel"]))
+        held = state.object_centroid[2] > self.rest_z + LIFTED and opening < GRIPPING
+        along, off_line = geometry.point_on_segment(state.grip_pos, self.pre, self.grasp)
+        turned = geometry.angle_between_rotations(state.grip_rot, self.rotation) < math.radians(12)
+        on_line = turned and off_line < ON_LINE and opening > GRIPPING - 0.005
+        at_grasp = np.linalg.norm(state.grip_pos - self.grasp) < AT_GRASP or (
+            on_line and along > 0.5 and grip_speed < STALLED
+        )
+        if held or (at_grasp and opening < GRIPPING + 0.003 and finger_speed < SETTLED):
+            self.phase = "carry"
+            target, fingers, step = self.carry, 0.0, self.params.carry_step
+        elif at_grasp:
+            self.phase = "close"
+            target, fingers, step = state.grip_pos, 0.0, None
+        elif on_line:
+            self.phase = "approach"
+            target, fingers, step = self.grasp, 1.0, 0.02
+        else:
+            if np.linalg.norm(state.box_center - self.rest_center) > 0.01:
+                self.reset(state, self.control)  # the object moved while nothing held it: aim anew
+            self.phase = "pregrasp"
+            target, fingers, step = self.pre, 1.0, None
         return pose_action(self.control, state, target, *self.angles, fingers=fingers, max_step=step)
 
 
