@@ -375,3 +375,37 @@ def test_baseline_behaviors_run_in_every_episode_outside_the_library(config, lib
     bad = EvalConfig(**{**config.__dict__, "baselines": {"x": {"params": {}}}})
     with pytest.raises(ConfigError, match=r"evaluate\.baselines\.x: expected a mapping with kind"):
         run_rollouts(bad, tmp_path / "bad", workers=1, progress=False)
+
+
+def test_the_training_table_lists_each_learned_row_with_its_cost(tmp_path):
+    from vbes.reproduce import training_table
+
+    def write(path, value):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(value))
+
+    run = {"parameters": 1000, "trainable": 1000, "steps": 50, "stopped_by": "steps", "elapsed_s": 12.4}
+    write(tmp_path / "selector" / "summary.json", {**run, "best": {"metrics": {"auc": 0.75}}})
+    keys = {**run, "trainable": 400, "stopped_by": "time limit", "best": {"metrics": {"auc": 0.6}}}
+    write(tmp_path / "baselines" / "selector-keys" / "summary.json", keys)
+    imitation = {
+        "label": "Abstract 3D + Image (BC + DAgger)",
+        "parameters": 777,
+        "curve": [{}, {}, {}],
+        "experts": 9,
+        "elapsed_s": 30.0,
+        "final_success": {"rate": 0.5, "ci95_low": 0.2, "ci95_high": 0.8, "n": 8},
+        "kept_fit": 1,
+    }
+    write(tmp_path / "baselines" / "abstract-3d-image" / "summary.json", imitation)
+    lines = training_table(tmp_path, "push").splitlines()
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in lines if line.startswith("| ") and "---" not in line}
+    want = "| V-BEs (ours) | 1,000 (all trainable) | 50 steps (steps) | 12 s | validation AUC 0.750 |"
+    assert rows["V-BEs (ours)"] == want
+    assert "400 trainable" in rows["V-BEs w/o fine-tuning: keys on the frozen encoder"]
+    assert "V-BEs w/ 2D features" not in rows  # not trained here: no row
+    a3d = rows["Abstract 3D (the push generalist, zoo)"]  # the shipped generalist, loaded to count
+    assert "200,000 env steps" in a3d and "actor (" in a3d
+    row = rows["Abstract 3D + Image (BC + DAgger)"]
+    assert "| 777 | BC + 2 DAgger iterations, 9 expert scenes | 30 s |" in row
+    assert "0.500 [0.200, 0.800] (n=8, the fit after iteration 1)" in row

@@ -73,6 +73,8 @@ def print_summary(summary: dict, out: Path) -> None:
     print((out / "table.md").read_text())
     agree, n = summary["replay_agrees"], len(summary["samples"])
     print(f"replayed sample episodes agreeing with the rollouts: {agree}/{n}")
+    if (out / "training.md").is_file():  # vbes reproduce: what each learned row cost
+        print((out / "training.md").read_text())
     print(f"report: {(out / 'index.html').resolve()}")
 
 
