@@ -8,6 +8,7 @@ x 2 episodes (12 behavior runs).
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -409,3 +410,22 @@ def test_the_training_table_lists_each_learned_row_with_its_cost(tmp_path):
     row = rows["Abstract 3D + Image (BC + DAgger)"]
     assert "| 777 | BC + 2 DAgger iterations, 9 expert scenes | 30 s |" in row
     assert "0.500 [0.200, 0.800] (n=8, the fit after iteration 1)" in row
+
+
+def test_baseline_digests_change_with_the_weights(tmp_path):
+    """A rerun of `vbes reproduce` after a baseline retrained must not reuse the old rollouts."""
+    from vbes.evaluation.online import baseline_digests
+
+    policy = tmp_path / "policy.pt"
+    policy.write_bytes(b"weights v1")
+    config = EvalConfig(
+        catalogue="push-tiny",
+        library="push-scripted",
+        baselines={"abstract-3d-image": {"kind": "imitation-policy", "params": {"checkpoint": str(policy)}}},
+    )
+    first = baseline_digests(config, "push")
+    assert first == {"abstract-3d-image": hashlib.sha256(b"weights v1").hexdigest()}
+    policy.write_bytes(b"weights v2")
+    assert baseline_digests(config, "push") != first
+    policy.unlink()
+    assert baseline_digests(config, "push") == {"abstract-3d-image": "missing"}

@@ -389,10 +389,16 @@ def reproduce(
     report_dir = out / "report"
 
     def evaluation() -> dict[str, Any]:
+        from vbes.evaluation.online import baseline_digests
+
         head = report_dir / "rollouts" / "header.json"
-        if head.is_file() and json.loads(head.read_text())["config"] != to_dict(eval_config):
-            print(f"[reproduce] evaluation: {head.parent} holds rollouts of an older config; running them again")
-            shutil.rmtree(head.parent)
+        if head.is_file():
+            old = json.loads(head.read_text())
+            retrained = old.get("baseline_checkpoints") != baseline_digests(eval_config, task)
+            if old["config"] != to_dict(eval_config) or retrained:
+                why = "retrained baselines" if retrained else "an older config"
+                print(f"[reproduce] evaluation: {head.parent} holds rollouts of {why}; running them again")
+                shutil.rmtree(head.parent)
         summary = evaluate(
             eval_config,
             report_dir,

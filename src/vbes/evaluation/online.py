@@ -302,14 +302,18 @@ def _policy_digests(library: Any) -> dict[str, str]:
     return out
 
 
-def _header(config: EvalConfig, resolved: Resolved, rigs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def baseline_digests(config: EvalConfig, task: str) -> dict[str, str]:
+    """sha256 of every rollout baseline's policy file (a header's ``baseline_checkpoints``)."""
     from vbes.behaviors.base import LibrarySpec
 
-    extra = LibrarySpec("baselines", str(resolved.config.task), baseline_specs(config.baselines))
+    return _policy_digests(LibrarySpec("baselines", task, baseline_specs(config.baselines)))
+
+
+def _header(config: EvalConfig, resolved: Resolved, rigs: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return {
         "checkpoints": checkpoint_digests(resolved),
         "baselines": list(config.baselines),
-        "baseline_checkpoints": _policy_digests(extra),
+        "baseline_checkpoints": baseline_digests(config, str(resolved.config.task)),
         "version": ROLLOUT_VERSION,
         "config": to_dict(config),
         "task": resolved.config.task,
