@@ -63,11 +63,11 @@ GRASP_SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 10.0}
 
 #: The BC + DAgger baselines at tiny scale: a few scenes, one DAgger iteration.
 TINY_IMITATION: dict[str, Any] = {"dagger_iterations": 1, "scenes_per_iteration": 8, "epochs": 2}
-#: ... and at small scale: every training scene with an expert, 3 DAgger iterations, 20 epochs
-#: after each (grasp: ~10 minutes per baseline on 2 cores; BENCHMARKS.md).
+#: ... and at small scale: every training scene with an expert, 2 DAgger iterations, 8 epochs
+#: after each (the fits grow with the aggregated data; BENCHMARKS.md has the times).
 SMALL_IMITATION: dict[str, Any] = {
-    "dagger_iterations": 3,
-    "epochs": 20,
+    "dagger_iterations": 2,
+    "epochs": 8,
     "batch_size": 256,
     "image_size": 48,
     "threads": 2,
