@@ -63,11 +63,12 @@ GRASP_SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 10.0}
 
 #: The BC + DAgger baselines at tiny scale: a few scenes, one DAgger iteration.
 TINY_IMITATION: dict[str, Any] = {"dagger_iterations": 1, "scenes_per_iteration": 8, "epochs": 2}
-#: ... and at small scale: every training scene with an expert, 2 DAgger iterations, 8 epochs
-#: after each (the fits grow with the aggregated data; BENCHMARKS.md has the times).
+#: ... and at small scale: every training scene with an expert, one DAgger iteration, 20
+#: epochs after each: on grasp, 8 epochs left the cloned learner at 0.036 on its training
+#: scenes and 20 gave 0.293, while more DAgger iterations lowered it (BENCHMARKS.md).
 SMALL_IMITATION: dict[str, Any] = {
-    "dagger_iterations": 2,
-    "epochs": 8,
+    "dagger_iterations": 1,
+    "epochs": 20,
     "batch_size": 256,
     "image_size": 48,
     "threads": 2,
