@@ -477,10 +477,12 @@ def training_table(out: Path, task: str) -> str:
         a3d, label = _read(policy / "summary.json"), "Abstract 3D (the push generalist, zoo)"
     if a3d is not None:
         n = _sb3_parameters(policy)
+        seconds = a3d.get("wall_s_this_run") or 0
+        wall = f"{seconds:.0f} s (last run)" if seconds else "- (resumed finished: BENCHMARKS.md)"
         rows.append(
             f"| {label} | {f'{n[0]:,} actor ({n[1]:,} with critics and targets)' if n else '-'} "
             f"| {a3d['steps']:,} env steps "
-            f"| {a3d['wall_s_this_run']:.0f} s (last run) | training success {a3d['final_success']:.3f} "
+            f"| {wall} | training success {a3d['final_success']:.3f} "
             f"(n={a3d['eval_episodes']}) |"
         )
     for name in IMITATION_RUNS:
