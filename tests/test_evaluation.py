@@ -409,7 +409,7 @@ def test_the_training_table_lists_each_learned_row_with_its_cost(tmp_path):
     assert "200,000 env steps" in a3d and "actor (" in a3d
     row = rows["Abstract 3D + Image (BC + DAgger)"]
     assert "| 777 | BC + 2 DAgger iterations, 9 expert scenes | 30 s |" in row
-    assert "0.500 [0.200, 0.800] (n=8, the fit after iteration 1)" in row
+    assert "training success 0.500 [0.200, 0.800] (n=8), the fit after iteration 1 |" in row
 
 
 def test_baseline_digests_change_with_the_weights(tmp_path):

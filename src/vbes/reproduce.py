@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vbes.config import ConfigError, deep_merge, from_dict, to_dict
+from vbes.config import ConfigError, deep_merge, from_dict, read_json, to_dict
 from vbes.files import atomic_write_bytes
 
 
@@ -427,7 +427,8 @@ def reproduce(
 
 
 def _read(path: Path) -> dict[str, Any] | None:
-    return json.loads(path.read_text()) if path.is_file() else None
+    """A training summary, None if that row was not trained in this run."""
+    return read_json(path) if path.is_file() else None
 
 
 def _sb3_parameters(folder: Path) -> tuple[int, int] | None:
@@ -449,10 +450,11 @@ def training_table(out: Path, task: str) -> str:
     and how it did on its training data (the paper matched parameter counts; a reader needs
     to see what each row cost), read from the run folder's training summaries."""
     from vbes.behaviors.zoo import resolve
+    from vbes.evaluation.report import cell
 
     rows = []
 
-    def selector_row(label: str, folder: Path, extra: str = "") -> None:
+    def selector_row(label: str, folder: Path) -> None:
         run = _read(folder / "summary.json")
         if run is None:
             return
@@ -461,7 +463,7 @@ def training_table(out: Path, task: str) -> str:
         auc = best.get("auc")
         metric = f"validation AUC {auc:.3f}" if auc is not None else f"validation loss {best.get('loss/total', 0):.3f}"
         rows.append(
-            f"| {label} | {run['parameters']:,} ({trained}) | {run['steps']:,} steps ({run['stopped_by']}){extra} "
+            f"| {label} | {run['parameters']:,} ({trained}) | {run['steps']:,} steps ({run['stopped_by']}) "
             f"| {run['elapsed_s']:.0f} s | {metric} |"
         )
 
@@ -489,12 +491,12 @@ def training_table(out: Path, task: str) -> str:
         run = _read(out / "baselines" / name / "summary.json")
         if run is None:
             continue
-        final, iterations = run["final_success"], len(run["curve"]) - 1
+        iterations = len(run["curve"]) - 1
         rows.append(
             f"| {run['label']} | {run['parameters']:,} | BC + {iterations} DAgger iterations, "
-            f"{run['experts']} expert scenes | {run['elapsed_s']:.0f} s | training success {final['rate']:.3f} "
-            f"[{final['ci95_low']:.3f}, {final['ci95_high']:.3f}] (n={final['n']}, the fit after iteration "
-            f"{run.get('kept_fit', iterations)}) |"
+            f"{run['experts']} expert scenes | {run['elapsed_s']:.0f} s "
+            f"| training success {cell(run['final_success'])}, "
+            f"the fit after iteration {run.get('kept_fit', iterations)} |"
         )
     head = [
         f"# {task}: what each learned row cost",

@@ -28,11 +28,11 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
     fields.update({k: v for k, v in flags.items() if v is not None})
     config = from_dict(ImitationConfig, fields, args.config or "imitation")
     summary = train_imitation(config, args.out, progress=not args.no_progress)
-    final = summary["final_success"]
+    from vbes.evaluation.report import cell
+
     print(
         f"{summary['label']}: {summary['parameters']:,} parameters, {summary['elapsed_s']:.0f} s; kept the fit after "
-        f"iteration {summary['kept_fit']}: on its training scenes {final['rate']:.3f} "
-        f"[{final['ci95_low']:.3f}, {final['ci95_high']:.3f}] (n={final['n']})"
+        f"iteration {summary['kept_fit']}: on its training scenes {cell(summary['final_success'])}"
     )
     for row in summary["curve"]:
         print(
