@@ -32,7 +32,8 @@ from vbes.data.cli import add_bench, add_commands
 from vbes.data.collect import collect
 from vbes.data.inspect import format_info, info, show
 from vbes.data.plan import resolve
-from vbes.data.store import make_header
+from vbes.data.schema import layout
+from vbes.data.store import SceneEncoder, array_options, chunk_key, make_header
 from vbes.files import atomic_write_bytes
 
 SMALL_RIG = {"cameras": {"azimuths_deg": [0, 120, 240], "elevations_deg": [40], "width": 64, "height": 64}}
@@ -201,6 +202,45 @@ def test_resume_redoes_only_uncommitted_or_damaged_scenes(ref, config, tmp_path)
     assert same_results(ref, out)
     again = collect(config, out, workers=1, progress=False)
     assert again.new_scenes == 0
+
+
+def test_worker_encoded_chunks_are_the_bytes_zarr_writes(ref, tmp_path):
+    """Workers encode a scene's chunk files; the writer only moves their bytes. Reference:
+    zarr itself writing the same arrays at scene 3 of a 5-scene array on disk."""
+    st = SceneStore.open(ref)
+    specs = st.result_specs()
+    result = {s.name: st.array(s.name)[3] for s in specs}
+    chunks = SceneEncoder(st.layout()).encode(result)
+    assert set(chunks) == {s.name for s in specs}
+    assert len(chunks["scenes/rgb"]) < result["scenes/rgb"].nbytes / 2  # compressed
+    group = zarr.create_group(store=str(tmp_path / "z"))
+    with zarr.config.set({"array.write_empty_chunks": True}):
+        for spec in specs:
+            arr = group.create_array(
+                spec.name, shape=(5, *spec.shape), dtype=spec.dtype, fill_value=0, **array_options(spec)
+            )
+            arr[3] = result[spec.name]
+            assert chunk_key(spec, 3) == arr.metadata.encode_chunk_key((3,) + (0,) * len(spec.shape))
+            assert (tmp_path / "z" / spec.name / chunk_key(spec, 3)).read_bytes() == chunks[spec.name], spec.name
+    with pytest.raises(RuntimeError, match="scenes/depth: worker returned shape"):
+        SceneEncoder(st.layout()).encode({**result, "scenes/depth": result["scenes/depth"][:1]})
+    with pytest.raises(RuntimeError, match="trials/goal: the worker returned no such result"):
+        SceneEncoder(layout(3, 64, 64, 2)).encode({k: v for k, v in result.items() if k != "trials/goal"})
+
+
+def test_writer_refuses_a_scene_without_all_its_chunks(ref, config, tmp_path):
+    out = _copy(ref, tmp_path)
+    st = SceneStore.open(out)
+    chunks = SceneEncoder(st.layout()).encode({s.name: st.array(s.name)[2] for s in st.result_specs()})
+    del chunks["trials/success"]
+    mask = st.array("scenes/committed")[:]
+    mask[2] = 0
+    zarr.open_array(str(out / "scenes" / "committed"), mode="r+")[:] = mask
+    resolved = resolve(config)
+    writer = SceneStore.open_for_writing(out, make_header(resolved), resolved.plan, {})
+    with writer, pytest.raises(RuntimeError, match="trials/success: the worker sent no encoded chunk for scene 2"):
+        writer.write_encoded(2, chunks)
+    assert 2 not in SceneStore.open(out).committed
 
 
 # ------------------------------------------------------------------ refusals

@@ -73,8 +73,10 @@ def _cmd_bench_collect(args: argparse.Namespace) -> int:
     results = bench_collect(
         catalogue=args.catalogue,
         library=args.library,
-        scenes=args.scenes,
+        configurations=args.configurations,
+        scenes_per_configuration=args.scenes_per_configuration,
         behaviors_per_scene=args.behaviors_per_scene,
+        rounds=args.rounds,
         ray=not args.no_ray,
     )
     print(format_results(results))
@@ -153,13 +155,27 @@ def add_bench(bench_sub: argparse._SubParsersAction) -> None:
         "collect",
         help="collection trials/s with 1 and 2 local workers and with Ray on 2 CPUs",
         description="Collect the same small work plan into fresh temporary stores with 1 local worker "
-        "(the baseline), 2 local workers and Ray on a local 2-CPU instance; print trials/s (workers "
-        "already started), ratios to the baseline, start-up times, bytes per scene, and whether the "
-        "stores are identical.",
+        "(the baseline), 2 local workers and Ray on a local 2-CPU instance, interleaved for several "
+        "rounds; print trials/s (workers already started), ratios to the baseline, start-up times, "
+        "bytes per scene, and whether the stores are identical.",
     )
     b.add_argument("--catalogue", default="grasp-tiny", help="object catalogue (default: grasp-tiny)")
     b.add_argument("--library", default="grasp-30", help="behavior library (default: grasp-30)")
-    b.add_argument("--scenes", type=int, default=8, help="scenes in the work plan (default: 8)")
+    b.add_argument(
+        "--configurations", type=int, default=12, help="object configurations in the work plan (default: 12)"
+    )
+    b.add_argument(
+        "--scenes-per-configuration",
+        type=int,
+        default=2,
+        help="scenes (drop positions) per configuration: the plan has configurations x this (default: 2)",
+    )
     b.add_argument("--behaviors-per-scene", type=int, default=3, help="behaviors per scene (default: 3)")
+    b.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="interleaved rounds of all cases; ratios are medians of per-round ratios (default: 3)",
+    )
     b.add_argument("--no-ray", action="store_true", help="skip the Ray measurement")
     b.set_defaults(func=_cmd_bench_collect)

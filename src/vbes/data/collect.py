@@ -2,9 +2,11 @@
 
 Work is cut into scenes: a worker resets the env on the scene's object, drop position and
 seed, renders every rig camera at the settled state, then runs each of the scene's trials
-(the env resets to the same settled state; the episode seed sets the goal). The driver is
-the only writer: it commits each finished scene to the store (:mod:`vbes.data.store`), so a
-kill loses only the scenes in flight and a rerun of the same command does only the rest.
+(the env resets to the same settled state; the episode seed sets the goal), and encodes the
+results into the store's chunk bytes (compression is the costly part of writing). The
+driver is the only writer: it writes those bytes and commits each finished scene
+(:mod:`vbes.data.store`), so a kill loses only the scenes in flight and a rerun of the same
+command does only the rest.
 
 Both backends run the same :class:`SceneWorker` through the same driver loop: ``local``
 keeps one in each of N spawned processes, ``ray`` one in each of N Ray actors (a local Ray
@@ -56,6 +58,10 @@ class Job:
     library: dict[str, Any]
     env: dict[str, Any]
     views: int
+    image_size: tuple[int, int] = (0, 0)
+    """Height and width of the rendered views (what the store's chunks hold)."""
+    trials: int = 0
+    """Trials per scene in the store."""
 
     @staticmethod
     def of(resolved: Resolved) -> Job:
@@ -67,6 +73,8 @@ class Job:
             dataclasses.asdict(resolved.library),
             resolved.env,
             len(resolved.cameras),
+            resolved.image_size,
+            resolved.trials_per_scene,
         )
 
     def worker_class(self) -> type:
@@ -91,25 +99,36 @@ class SceneWorker:
         )
         self.behaviors = build_library(from_dict(LibrarySpec, job.library, "library"))
         self.env = make_env(job.task, job.env)
+        self._encoder: Any = None
 
     def ready(self) -> int:
         return os.getpid()
 
-    def run(self, scene: dict[str, Any]) -> dict[str, np.ndarray]:
-        """Render the scene and run its trials: arrays named as in the store layout, and the
-        CPU seconds it took (``CPU_SECONDS``)."""
+    def run(self, scene: dict[str, Any]) -> dict[str, Any]:
+        """Render the scene and run its trials; the store's chunk files of its results as
+        bytes (:class:`~vbes.data.store.SceneEncoder`: encoding here keeps the one writer
+        cheap) and the CPU seconds it took (``CPU_SECONDS``)."""
+        from vbes.data.schema import layout
+        from vbes.data.store import SceneEncoder
+
         cpu = time.process_time()
+        if self._encoder is None:
+            self._encoder = SceneEncoder(layout(self.job.views, *self.job.image_size, self.job.trials))
+        out: dict[str, Any] = dict(self._encoder.encode(self.scene_arrays(scene)))
+        out[CPU_SECONDS] = np.float64(time.process_time() - cpu)
+        return out
+
+    def scene_arrays(self, scene: dict[str, Any]) -> dict[str, np.ndarray]:
+        """One scene's results, as arrays named as in the store layout."""
         options = self.reset(scene)
         views = self.env.unwrapped.render_views(camera_ids=list(range(self.job.views)), segmentation=False)
-        out = {
+        return {
             "scenes/rgb": np.stack([v.rgb for v in views]),
             "scenes/depth": np.stack([v.depth for v in views]),
             "scenes/intrinsics": np.stack([v.K for v in views]),
             "scenes/world_T_cam": np.stack([v.world_T_cam for v in views]),
             **self.run_trials(scene, options),
         }
-        out[CPU_SECONDS] = np.float64(time.process_time() - cpu)
-        return out
 
     def reset(self, scene: dict[str, Any]) -> dict[str, Any]:
         """Reset the env to the scene's settled state; the reset options that give it."""
@@ -180,7 +199,7 @@ def _ready_process() -> int:
     return _WORKER.ready()
 
 
-def _run_process(scene: dict[str, Any]) -> dict[str, np.ndarray]:
+def _run_process(scene: dict[str, Any]) -> dict[str, Any]:
     assert _WORKER is not None
     return _WORKER.run(scene)
 
@@ -207,9 +226,9 @@ class LocalBackend:
         assert self._pool is not None
         self._pending[self._pool.submit(_run_process, scene)] = scene
 
-    def wait(self) -> list[tuple[dict[str, Any], dict[str, np.ndarray] | BaseException]]:
+    def wait(self) -> list[tuple[dict[str, Any], dict[str, Any] | BaseException]]:
         done, _ = wait(list(self._pending), return_when=FIRST_COMPLETED)
-        out: list[tuple[dict[str, Any], dict[str, np.ndarray] | BaseException]] = []
+        out: list[tuple[dict[str, Any], dict[str, Any] | BaseException]] = []
         broken = False
         for f in done:
             scene = self._pending.pop(f)
@@ -269,12 +288,12 @@ class RayBackend:
         actor = self._idle.pop()
         self._pending[actor.run.remote(scene)] = (actor, scene)
 
-    def wait(self) -> list[tuple[dict[str, Any], dict[str, np.ndarray] | BaseException]]:
+    def wait(self) -> list[tuple[dict[str, Any], dict[str, Any] | BaseException]]:
         import ray
         from ray.exceptions import RayActorError, WorkerCrashedError
 
         ready, _ = ray.wait(list(self._pending), num_returns=1)
-        out: list[tuple[dict[str, Any], dict[str, np.ndarray] | BaseException]] = []
+        out: list[tuple[dict[str, Any], dict[str, Any] | BaseException]] = []
         for ref in ready:
             actor, scene = self._pending.pop(ref)
             self._idle.append(actor)
@@ -309,7 +328,7 @@ def make_backend(job: Job, backend: str, workers: int, ray_address: str | None =
 
 def run_scenes(
     backend: LocalBackend | RayBackend, scenes: list[ScenePlan]
-) -> Iterator[tuple[ScenePlan, dict[str, np.ndarray]]]:
+) -> Iterator[tuple[ScenePlan, dict[str, Any]]]:
     """Results of ``scenes`` as they finish. Two scenes per worker are in flight, and the
     queue is refilled before results are handed over, so workers never wait on the writer.
     A scene whose worker was lost runs again, up to RETRIES times. The backend must be started."""
@@ -413,7 +432,7 @@ def collect(
                 smoothing=0.1,
             ) as bar:
                 for plan, result in run_scenes(runner, todo):
-                    store.write_scene(plan.index, result)
+                    store.write_encoded(plan.index, result)
                     report.new_scenes += 1
                     report.new_trials += per_scene
                     report.worker_cpu_seconds += float(result[CPU_SECONDS])

@@ -45,9 +45,10 @@ config (``catalogue``), library spec (``library``) and env config (``env``), the
 sizes ``scenes``, ``trials_per_scene``, ``views``, ``height``, ``width``.
 
 Commit protocol: plan arrays are written when the store is created (in a temporary folder
-renamed into place). A scene's result chunks are written (each atomically by zarr: a
-temporary file renamed over the chunk), fsynced, and only then is its ``committed`` entry
-set (the mask's single chunk is replaced the same way). Readers use only committed scenes,
+renamed into place). A scene's result chunks are encoded by the worker that ran it (the
+bytes zarr would write, ``vbes.data.store.SceneEncoder``), then written by the one writer,
+each to a temporary file that is fsynced and renamed over the chunk, and only then is its
+``committed`` entry set (the mask's single chunk is replaced the same way). Readers use only committed scenes,
 so a scene that was being written when the collector died is invisible and is redone on
 resume; a committed scene's chunks are never rewritten. The one writer holds an flock on
 the store folder, which the kernel releases if it dies.

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import zarr
 from zarr.codecs import BloscCodec, BloscShuffle
+from zarr.storage import MemoryStore
 
 from vbes.config import ConfigError, read_json, to_dict
 from vbes.data.plan import Resolved, ScenePlan
@@ -233,30 +234,31 @@ class SceneStore:
                 self._arrays[name] = group[name]  # type: ignore[assignment]
         return self._arrays[name]
 
+    def result_specs(self) -> list[ArraySpec]:
+        """The arrays a worker fills for each scene, in layout order."""
+        return [spec for spec in self.specs.values() if not spec.plan]
+
     def chunk_files(self, scene: int) -> list[Path]:
-        """The files holding one scene's results."""
-        out = []
-        for spec in self.specs.values():
-            if not spec.plan:
-                key = self.array(spec.name).metadata.encode_chunk_key((scene,) + (0,) * len(spec.shape))
-                out.append(self.path / spec.name / key)
-        return out
+        """The files holding one scene's results, in :meth:`result_specs` order."""
+        return [self.path / spec.name / chunk_key(spec, scene) for spec in self.result_specs()]
 
     # ------------------------------------------------------------------ writing
     def write_scene(self, scene: int, result: dict[str, np.ndarray]) -> None:
-        """Write one scene's result arrays, flush them to disk, then commit the scene."""
+        """Encode one scene's result arrays here, then write and commit them (:meth:`write_encoded`)."""
+        self.write_encoded(scene, SceneEncoder(self.layout()).encode(result))
+
+    def write_encoded(self, scene: int, chunks: dict[str, bytes]) -> None:
+        """Write one scene's encoded chunk files (from :class:`SceneEncoder`, usually in the
+        worker that ran it), each to a temporary file that is flushed and renamed into place,
+        then commit the scene."""
         assert self._writable, "store opened read-only"
         if self._committed[scene]:
             raise RuntimeError(f"{self.path}: scene {scene} is already committed")
-        for spec in self.specs.values():
-            if spec.plan:
-                continue
-            value = np.asarray(result[spec.name])
-            if value.shape != spec.shape:
-                raise RuntimeError(f"{spec.name}: worker returned shape {value.shape}, the store has {spec.shape}")
-            self.array(spec.name)[scene] = value.astype(spec.dtype, copy=False)
-        for f in self.chunk_files(scene):
-            _fsync(f)
+        for spec, path in zip(self.result_specs(), self.chunk_files(scene), strict=True):
+            data = chunks.get(spec.name)
+            if not isinstance(data, bytes):
+                raise RuntimeError(f"{spec.name}: the worker sent no encoded chunk for scene {scene}")
+            _atomic_write(path, data)
         self._committed[scene] = True
         self._write_committed()
 
@@ -284,6 +286,68 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a flushed temporary file renamed over it (a reader
+    or a recovering writer sees the old file, the new one, or a ``*.partial`` leftover)."""
+    tmp = path.parent / f"{path.name}.{uuid.uuid4().hex[:8]}.partial"
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def array_options(spec: ArraySpec) -> dict[str, Any]:
+    """Chunking and codecs of a per-scene result array (the store and the encoder share them)."""
+    if spec.per_view:
+        return {
+            "chunk_key_encoding": _KEYS,
+            "chunks": (1, 1, *spec.shape[1:]),
+            "shards": (1, *spec.shape),
+            "compressors": _IMAGES,
+        }
+    return {"chunk_key_encoding": _KEYS, "chunks": (1, *spec.shape)}
+
+
+def chunk_key(spec: ArraySpec, scene: int) -> str:
+    """The file name, inside its array's folder, of one scene's chunk (or shard)."""
+    return ".".join(["c", str(scene)] + ["0"] * len(spec.shape))
+
+
+class SceneEncoder:
+    """Turns one scene's result arrays into the bytes of its chunk files, exactly as zarr
+    writes them into the store. Workers encode (the compression of 30 views is most of the
+    writer's work), so the one writer only moves bytes and scales to many workers."""
+
+    def __init__(self, specs: list[ArraySpec]):
+        self.specs = [s for s in specs if not s.plan]
+        self._files: dict[str, Any] = {}
+        with zarr.config.set({"array.write_empty_chunks": True}):
+            group = zarr.create_group(store=MemoryStore(self._files))
+            self._arrays = {
+                s.name: group.create_array(s.name, shape=(1, *s.shape), dtype=s.dtype, fill_value=0, **array_options(s))
+                for s in self.specs
+            }
+
+    def encode(self, result: dict[str, np.ndarray]) -> dict[str, bytes]:
+        """``{array name: chunk file bytes}`` for one scene's ``result`` (shapes checked)."""
+        out: dict[str, bytes] = {}
+        for spec in self.specs:
+            if spec.name not in result:
+                raise RuntimeError(f"{spec.name}: the worker returned no such result")
+            value = np.asarray(result[spec.name])
+            if value.shape != spec.shape:
+                raise RuntimeError(f"{spec.name}: worker returned shape {value.shape}, the store has {spec.shape}")
+            with zarr.config.set({"array.write_empty_chunks": True}):
+                self._arrays[spec.name][0] = value.astype(spec.dtype, copy=False)
+            out[spec.name] = self._files[f"{spec.name}/{chunk_key(spec, 0)}"].to_bytes()
+        return out
+
+
 def _create(path: Path, header: dict[str, Any], plan: list[ScenePlan]) -> None:
     """Build a new store (header, every array, the plan arrays, an empty commit mask) in a
     temporary folder and rename it into place, so a store is never seen half-created."""
@@ -295,19 +359,13 @@ def _create(path: Path, header: dict[str, Any], plan: list[ScenePlan]) -> None:
     tmp = path.parent / f".{path.name}.creating-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     try:
         group = zarr.create_group(store=str(tmp), attributes={HEADER_KEY: header})
-        s = header["scenes"]
         arrays = _plan_arrays(header, plan)
         for spec in layout(header["views"], header["height"], header["width"], header["trials_per_scene"]):
-            shape = (s, *spec.shape)
-            kwargs: dict[str, Any] = {"chunk_key_encoding": _KEYS}
             if spec.plan:
-                group.create_array(spec.name, data=arrays[spec.name].astype(spec.dtype), **kwargs)
-                continue
-            if spec.per_view:
-                kwargs.update(chunks=(1, 1, *spec.shape[1:]), shards=(1, *spec.shape), compressors=_IMAGES)
+                group.create_array(spec.name, data=arrays[spec.name].astype(spec.dtype), chunk_key_encoding=_KEYS)
             else:
-                kwargs.update(chunks=(1, *spec.shape))
-            group.create_array(spec.name, shape=shape, dtype=spec.dtype, fill_value=0, **kwargs)
+                shape = (header["scenes"], *spec.shape)
+                group.create_array(spec.name, shape=shape, dtype=spec.dtype, fill_value=0, **array_options(spec))
         with contextlib.suppress(FileNotFoundError):
             path.rmdir()  # an empty folder the user made is replaced
         os.rename(tmp, path)
