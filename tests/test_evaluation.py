@@ -31,7 +31,7 @@ from vbes.evaluation.policies import (
     register_policy,
     score,
 )
-from vbes.evaluation.report import cell, targets, write_report
+from vbes.evaluation.report import cell, policy_colors, targets, tick_label, write_report
 from vbes.evaluation.run import evaluate
 from vbes.evaluation.stats import wilson_interval
 from vbes.reproduce import Pipeline
@@ -209,6 +209,16 @@ def test_report_cells_targets_and_same_seed_same_table(run, config, tmp_path):
     assert (tmp_path / "a" / "table.md").read_text() == (tmp_path / "b" / "table.md").read_text()
     assert (tmp_path / "a" / "episodes.csv").read_bytes() == (tmp_path / "b" / "episodes.csv").read_bytes()
     assert a["table"] == b["table"]
+
+
+def test_chart_labels_wrap_and_policies_get_distinct_colours():
+    label = "Abstract 3D (TD3 + HER + demonstrations)"
+    lines = tick_label(label).split("\n")
+    assert lines == ["Abstract 3D (TD3", "+ HER +", "demonstrations)"]
+    assert " ".join(lines) == label and all(len(line) <= 16 for line in lines)
+    assert tick_label("Best single behavior (top-y030-d23)").split("\n")[-1] == "(top-y030-d23)"  # names kept whole
+    for n in (3, 10, 11, 20):
+        assert len(set(policy_colors(n))) == n
 
 
 def test_targets_follow_the_issue():

@@ -242,7 +242,9 @@ def reproduce(
     if (task, scale) not in SCALES:
         raise ConfigError(f"reproduce: no preset for task {task!r} at scale {scale!r}")
     s = SCALES[task, scale]
-    out = Path(out) if out is not None else Path("runs/reproduce") / f"{task}-{scale}"
+    # absolute: the stage records hold paths under it, and the same folder named from another
+    # directory (or relative vs absolute) must match them
+    out = (Path(out) if out is not None else Path("runs/reproduce") / f"{task}-{scale}").resolve()
     pipe = Pipeline(out)
 
     cat_config = catalogue_config(s.catalogue)

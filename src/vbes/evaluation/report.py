@@ -174,6 +174,22 @@ def _png(fig: Any) -> bytes:
     return buf.getvalue()
 
 
+def tick_label(label: str, width: int = 16) -> str:
+    """A row label wrapped to lines of at most ``width`` characters (words kept whole), so
+    that neighbouring bars' labels do not run into each other."""
+    import textwrap
+
+    return "\n".join(textwrap.wrap(label, width, break_long_words=False, break_on_hyphens=False))
+
+
+def policy_colors(n: int) -> list[Any]:
+    """``n`` distinct colours (tab10, then tab20 beyond ten policies)."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab10" if n <= 10 else "tab20"]
+    return [cmap(i % cmap.N) for i in range(n)]
+
+
 def bars_png(summary: dict[str, Any]) -> bytes:
     import matplotlib
 
@@ -190,7 +206,7 @@ def bars_png(summary: dict[str, Any]) -> bytes:
         lo = np.maximum(r - np.asarray([row[rig]["ci95_low"] for row in rows]), 0.0)  # float noise at 0 and 1
         hi = np.maximum(np.asarray([row[rig]["ci95_high"] for row in rows]) - r, 0.0)
         ax.bar(x + (i - (len(rigs) - 1) / 2) * width, r, width, yerr=[lo, hi], capsize=3, label=f"{rig} rig")
-    ax.set_xticks(x, [row["label"].replace(" (", "\n(").replace(", ", ",\n") for row in rows], fontsize=8)
+    ax.set_xticks(x, [tick_label(row["label"]) for row in rows], fontsize=8)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success on unseen objects")
     ax.set_title(f"{summary['task']} ({summary['episodes']} episodes, 95% Wilson intervals)", fontsize=10)
@@ -210,9 +226,9 @@ def categories_png(summary: dict[str, Any]) -> bytes:
     width = 0.8 / len(keys)
     fig, ax = plt.subplots(figsize=(1.5 + 0.9 * len(cats), 3.4))
     x = np.arange(len(cats))
-    for i, k in enumerate(keys):
+    for i, (k, color) in enumerate(zip(keys, policy_colors(len(keys)), strict=True)):
         r = [summary["per_category"][k][c][rig]["rate"] for c in cats]
-        ax.bar(x + (i - (len(keys) - 1) / 2) * width, r, width, label=summary["table"][k]["label"])
+        ax.bar(x + (i - (len(keys) - 1) / 2) * width, r, width, color=color, label=summary["table"][k]["label"])
     ax.set_xticks(x, cats, fontsize=8, rotation=30)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel(f"success ({rig} rig)")
@@ -297,6 +313,7 @@ body {{ font-family: sans-serif; margin: 2em; max-width: 1200px; }}
 table {{ border-collapse: collapse; margin: 1em 0; }}
 td, th {{ border: 1px solid #bbb; padding: 4px 10px; font-size: 14px; }}
 th {{ background: #eee; }} .ok {{ color: #070; }} .miss {{ color: #b00; }}
+img {{ max-width: 100%; height: auto; }}
 figure {{ display: inline-block; margin: 6px; }} figcaption {{ font-size: 12px; max-width: 320px; }}
 </style></head><body>
 <h1>{esc(title)}</h1>
