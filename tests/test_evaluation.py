@@ -299,6 +299,28 @@ def test_pipeline_skips_a_stage_only_when_its_record_matches(tmp_path, capsys):
     assert record["inputs"] == {"a": 2} and record["seconds"] >= 0
 
 
+def test_reproduce_names_its_run_folder_absolutely(tmp_path, monkeypatch):
+    """Stage records hold paths under the run folder: `--out runs/x` and its absolute name
+    must give the same records, so the pipeline sees the folder by its absolute path."""
+    import vbes.reproduce as reproduce_module
+
+    seen: dict[str, Path] = {}
+
+    class StopError(Exception):
+        pass
+
+    def pipeline(out: Path):
+        seen["out"] = out
+        raise StopError
+
+    monkeypatch.setattr(reproduce_module, "Pipeline", pipeline)
+    monkeypatch.chdir(tmp_path)
+    for name in (Path("runs/x"), tmp_path / "runs" / "x"):
+        with pytest.raises(StopError):
+            reproduce_module.reproduce("grasp", "tiny", out=name)
+        assert seen["out"] == tmp_path.resolve() / "runs" / "x"
+
+
 def test_evaluate_command_rejects_bad_input_on_one_line(tmp_path, capsys, library):
     base = ["evaluate", "--catalogue", "push-tiny", "--library", str(library), "--out", str(tmp_path / "o")]
     assert main([*base, "--rig", "unseen={bad json"]) == 2
