@@ -52,14 +52,11 @@ class Scale:
     """ImitationConfig fields of the two BC + DAgger baselines (Abstract 3D + Image, Contextual 3D)."""
 
 
-#: Push small trains by step budgets, not wall-clock limits, so a shared machine gives the same
-#: networks, only later: the selector its preset's 6,000 steps, each ablation run 4,000 (an idle
-#: machine: 2D ~7 min, pretrain ~11 min, keys ~8 min; BENCHMARKS.md).
+#: Small scale trains by step budgets, not wall-clock limits, so a shared machine gives the
+#: same networks, only later: the selector its preset's 6,000 steps, each ablation run 4,000
+#: (push on an idle machine: 2D ~7 min, pretrain ~11 min, keys ~8 min; BENCHMARKS.md).
 SMALL_SELECTOR: dict[str, Any] = {"time_limit_min": None}
 SMALL_ABLATIONS: dict[str, Any] = {"steps": 4000}
-#: Grasp small keeps the limits its recorded run (docs/results/reproduce-grasp-small) trained
-#: under: the selector's preset (6,000 steps within 30 minutes), each ablation run 10 minutes.
-GRASP_SMALL_ABLATIONS: dict[str, Any] = {"time_limit_min": 10.0}
 
 #: The BC + DAgger baselines at tiny scale: a few scenes, one DAgger iteration.
 TINY_IMITATION: dict[str, Any] = {"dagger_iterations": 1, "scenes_per_iteration": 8, "epochs": 2}
@@ -99,15 +96,17 @@ SCALES: dict[tuple[str, str], Scale] = {
             "checkpoint_every": 1000,
         },
     ),
+    # every grasp behavior on 6 scenes per configuration: 10 random ones on 3 left the selector
+    # short of data (V-BEs 0.717 on the recorded episodes; 0.883 with this store, BENCHMARKS.md)
     ("grasp", "small"): Scale(
         "grasp-small",
         "grasp-30",
-        10,
-        3,
+        None,
+        6,
         "small",
-        {},
+        SMALL_SELECTOR,
         3,
-        ablations=GRASP_SMALL_ABLATIONS,
+        ablations=SMALL_ABLATIONS,
         imitation=SMALL_IMITATION,
         abstract_3d={
             **GRASP_A3D,
