@@ -48,9 +48,9 @@ Commit protocol: plan arrays are written when the store is created (in a tempora
 renamed into place). A scene's result chunks are encoded by the worker that ran it (the
 bytes zarr would write, ``vbes.data.store.SceneEncoder``), then written by the one writer,
 each to a temporary file that is fsynced and renamed over the chunk, and only then is its
-``committed`` entry set (the mask's single chunk is replaced the same way). Readers use only committed scenes,
-so a scene that was being written when the collector died is invisible and is redone on
-resume; a committed scene's chunks are never rewritten. The one writer holds an flock on
+``committed`` entry set (the mask's single chunk is replaced the same way). Readers use
+only committed scenes, so a scene that was being written when the collector died is
+invisible and is redone on resume; a committed scene's chunks are never rewritten. The one writer holds an flock on
 the store folder, which the kernel releases if it dies.
 """
 
@@ -108,8 +108,3 @@ def layout(views: int, height: int, width: int, trials: int) -> list[ArraySpec]:
         ArraySpec("trials/goal", "float32", (t, 3)),
         ArraySpec("trials/final_pose", "float32", (t, 7)),
     ]
-
-
-def result_names(specs: list[ArraySpec]) -> list[str]:
-    """Names of the arrays a worker fills for each scene."""
-    return [s.name for s in specs if not s.plan]

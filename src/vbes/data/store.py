@@ -243,10 +243,6 @@ class SceneStore:
         return [self.path / spec.name / chunk_key(spec, scene) for spec in self.result_specs()]
 
     # ------------------------------------------------------------------ writing
-    def write_scene(self, scene: int, result: dict[str, np.ndarray]) -> None:
-        """Encode one scene's result arrays here, then write and commit them (:meth:`write_encoded`)."""
-        self.write_encoded(scene, SceneEncoder(self.layout()).encode(result))
-
     def write_encoded(self, scene: int, chunks: dict[str, bytes]) -> None:
         """Write one scene's encoded chunk files (from :class:`SceneEncoder`, usually in the
         worker that ran it), each to a temporary file that is flushed and renamed into place,
@@ -342,8 +338,7 @@ class SceneEncoder:
             value = np.asarray(result[spec.name])
             if value.shape != spec.shape:
                 raise RuntimeError(f"{spec.name}: worker returned shape {value.shape}, the store has {spec.shape}")
-            with zarr.config.set({"array.write_empty_chunks": True}):
-                self._arrays[spec.name][0] = value.astype(spec.dtype, copy=False)
+            self._arrays[spec.name][0] = value.astype(spec.dtype, copy=False)
             out[spec.name] = self._files[f"{spec.name}/{chunk_key(spec, 0)}"].to_bytes()
         return out
 
