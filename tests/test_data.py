@@ -195,6 +195,7 @@ def test_resume_redoes_only_uncommitted_or_damaged_scenes(ref, config, tmp_path)
     zarr.open_array(str(out / "scenes" / "committed"), mode="r+")[:] = mask
     (st.chunk_files(3)[0]).unlink()
     (out / "scenes" / "rgb" / "c.3.0.0.0.0.abc.partial").write_bytes(b"half a chunk")
+    (out / "scenes" / "depth" / ".c.3.0.0.0.x1y2.partial").write_bytes(b"what atomic_write_bytes leaves")
     st.chunk_files(5)[-1].unlink()  # scene 5 committed, but a chunk was lost with the machine
     report = collect(config, out, workers=1, progress=False)
     assert (report.committed_before, report.new_scenes) == (10, 2)

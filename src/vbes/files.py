@@ -7,14 +7,19 @@ import tempfile
 from pathlib import Path
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write a file so readers see the old content or the whole new one, never a part."""
+def atomic_write_bytes(path: Path, data: bytes, fsync: bool = False) -> None:
+    """Write a file so readers see the old content or the whole new one, never a part.
+    ``fsync``: flush the data to disk before the rename (so it survives a machine loss).
+    A writer killed mid-write leaves a ``.NAME.*.partial`` file beside it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:

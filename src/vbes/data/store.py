@@ -27,6 +27,7 @@ from zarr.storage import MemoryStore
 from vbes.config import ConfigError, read_json, to_dict
 from vbes.data.plan import Resolved, ScenePlan
 from vbes.data.schema import COMMITTED, HEADER_KEY, POSES, SCHEMA_VERSION, SPLITS, ArraySpec, layout
+from vbes.files import atomic_write_bytes
 
 _KEYS = {"name": "default", "separator": "."}
 _IMAGES = BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.shuffle)
@@ -245,8 +246,7 @@ class SceneStore:
     # ------------------------------------------------------------------ writing
     def write_encoded(self, scene: int, chunks: dict[str, bytes]) -> None:
         """Write one scene's encoded chunk files (from :class:`SceneEncoder`, usually in the
-        worker that ran it), each to a temporary file that is flushed and renamed into place,
-        then commit the scene."""
+        worker that ran it), each flushed to disk and renamed into place, then commit the scene."""
         assert self._writable, "store opened read-only"
         if self._committed[scene]:
             raise RuntimeError(f"{self.path}: scene {scene} is already committed")
@@ -254,7 +254,7 @@ class SceneStore:
             data = chunks.get(spec.name)
             if not isinstance(data, bytes):
                 raise RuntimeError(f"{spec.name}: the worker sent no encoded chunk for scene {scene}")
-            _atomic_write(path, data)
+            atomic_write_bytes(path, data, fsync=True)
         self._committed[scene] = True
         self._write_committed()
 
@@ -280,21 +280,6 @@ def _fsync(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a flushed temporary file renamed over it (a reader
-    or a recovering writer sees the old file, the new one, or a ``*.partial`` leftover)."""
-    tmp = path.parent / f"{path.name}.{uuid.uuid4().hex[:8]}.partial"
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def array_options(spec: ArraySpec) -> dict[str, Any]:
