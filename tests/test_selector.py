@@ -12,7 +12,7 @@ import torch
 
 from vbes.config import ConfigError
 from vbes.perception.detector import box_iou
-from vbes.selector.checkpoint import init_from, load_net, save_checkpoint
+from vbes.selector.checkpoint import init_from, load_checkpoint, load_net, save_checkpoint
 from vbes.selector.cli import add_bench, add_commands
 from vbes.selector.config import preset
 from vbes.selector.data import DataSplits, ViewBatch, collate, split_by_object, to_batch
@@ -20,7 +20,7 @@ from vbes.selector.inference import Selector
 from vbes.selector.metrics import average_precision, roc_auc, selection
 from vbes.selector.model import SelectorNet, afford_loss, losses
 from vbes.selector.simdata import SimSceneConfig, sim_splits
-from vbes.selector.train import train_selector
+from vbes.selector.train import learning_rate, train_selector
 from vbes.sim.render import View
 
 torch.set_num_threads(1)
@@ -177,6 +177,44 @@ def test_a_resumed_run_equals_an_uninterrupted_one(scenes, tmp_path):
     other.model.crop_cells = 2
     with pytest.raises(ConfigError, match="crop_cells"):
         train_selector(other, scenes, tmp_path / "a", progress=False)
+
+
+def test_the_cosine_schedule_falls_from_lr_to_zero_and_constant_stays():
+    cosine = tiny(steps=100, lr=2e-3, lr_schedule="cosine")
+    assert [learning_rate(cosine, s) for s in (0, 50, 100)] == pytest.approx([2e-3, 1e-3, 0.0], abs=1e-12)
+    assert learning_rate(cosine, 25) == pytest.approx(1e-3 * (1 + math.sqrt(0.5)))
+    assert {learning_rate(tiny(lr=3e-4), s) for s in (0, 10, 20)} == {3e-4}
+    with pytest.raises(ConfigError, match="lr_schedule: expected constant or cosine"):
+        tiny(lr_schedule="step").validate()
+    with pytest.raises(ConfigError, match="ema_decay: expected a decay in"):
+        tiny(ema_decay=1.0).validate()
+
+
+def test_the_moving_average_is_what_validation_and_best_pt_see(scenes, tmp_path):
+    """After two steps the average is ``d * w1 + (1 - d) * w2`` of the raw weights (the first
+    update copies); best.pt holds it, checkpoint.pt holds both, and resuming continues both."""
+    d = 0.75
+    config = tiny(steps=2, val_every=1, checkpoint_every=1, ema_decay=d)
+    train_selector(replace(config, steps=1), scenes, tmp_path / "one", progress=False)
+    train_selector(config, scenes, tmp_path / "two", progress=False)
+    one, two = load_checkpoint(tmp_path / "one" / "checkpoint.pt"), load_checkpoint(tmp_path / "two" / "checkpoint.pt")
+    assert one["ema_updates"] == 1 and two["ema_updates"] == 2
+    name = "grnn.encoder.out.weight"
+    torch.testing.assert_close(one["model"][name], one["raw_model"][name], rtol=0, atol=0)
+    w1, w2 = one["raw_model"], two["raw_model"]
+    for k, avg in two["model"].items():
+        torch.testing.assert_close(avg, d * w1[k] + (1 - d) * w2[k], rtol=1e-5, atol=1e-7, msg=k)
+    assert not torch.allclose(two["model"][name], w2[name])
+    best = load_checkpoint(tmp_path / "two" / "best.pt")
+    assert best["step"] in (1, 2)
+    served = one["model"] if best["step"] == 1 else two["model"]
+    torch.testing.assert_close(best["model"][name], served[name], rtol=0, atol=0)
+    # resumed from step 1 = uninterrupted, for the raw weights and their average
+    train_selector(config, scenes, tmp_path / "one", progress=False)
+    resumed = load_checkpoint(tmp_path / "one" / "checkpoint.pt")
+    for key in ("model", "raw_model"):
+        for k, v in resumed[key].items():
+            torch.testing.assert_close(v, two[key][k], rtol=1e-5, atol=1e-7, msg=f"{key}.{k}")
 
 
 def test_pretraining_needs_no_labels_and_leaves_the_keys_alone(scenes, tmp_path):

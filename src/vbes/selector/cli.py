@@ -34,6 +34,8 @@ def _train_config(args: argparse.Namespace):
         "mode": args.mode,
         "batch_size": args.batch_size,
         "time_limit_min": args.time_limit,
+        "lr_schedule": args.lr_schedule,
+        "ema_decay": args.ema_decay,
         "val_every": args.val_every,
         "seed": args.seed,
         "device": args.device,
@@ -205,6 +207,19 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
     tr.add_argument("--batch-size", type=int, default=None, help="scenes per step (default: the preset's)")
     tr.add_argument("--time-limit", type=float, default=None, help="stop after this many minutes of training")
     tr.add_argument("--val-every", type=int, default=None, help="steps between validations")
+    tr.add_argument(
+        "--lr-schedule",
+        choices=["constant", "cosine"],
+        default=None,
+        help="constant: the preset's lr throughout; cosine: decayed to 0 at --steps (default: the preset's)",
+    )
+    tr.add_argument(
+        "--ema-decay",
+        type=float,
+        default=None,
+        help="validate and keep best.pt on a moving average of the weights with this decay per step, "
+        "e.g. 0.999 (default: the preset's)",
+    )
     tr.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
     tr.add_argument("--device", default=None, help="cpu or cuda[:N] (default: the preset's; paper: cuda)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -99,6 +99,11 @@ class TrainConfig:
     """Views per sample whose point clouds make the occupancy target (all loaded ones at most)."""
     batch_size: int = 2
     lr: float = 1e-3
+    lr_schedule: Literal["constant", "cosine"] = "constant"
+    """constant: ``lr`` throughout (the authors'); cosine: from ``lr`` down to 0 at ``steps``."""
+    ema_decay: float | None = None
+    """Validate and keep best.pt on an exponential moving average of the weights with this
+    decay per step (e.g. 0.999: about the last 1000 steps); None: the raw weights."""
     steps: int = 3000
     time_limit_min: float | None = None
     """Stop (checkpointed, resumable) once training has run this long."""
@@ -128,6 +133,9 @@ class TrainConfig:
         require(self.target_views >= 1, "target_views", "an integer >= 1", self.target_views)
         require(self.batch_size >= 1, "batch_size", "an integer >= 1", self.batch_size)
         require(self.lr > 0, "lr", "a positive learning rate", self.lr)
+        require(self.lr_schedule in ("constant", "cosine"), "lr_schedule", "constant or cosine", self.lr_schedule)
+        ema = self.ema_decay
+        require(ema is None or 0 < ema < 1, "ema_decay", "a decay in (0, 1)", ema)
         require(self.steps >= 1, "steps", "an integer >= 1", self.steps)
         for name in ("val_every", "checkpoint_every", "log_every"):
             require(getattr(self, name) >= 1, name, "an integer >= 1", getattr(self, name))

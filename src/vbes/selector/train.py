@@ -4,17 +4,24 @@ Every step draws its batch (scenes and views) from a generator seeded by ``(seed
 a run killed and resumed from ``checkpoint.pt`` continues exactly as an uninterrupted one.
 ``best.pt`` keeps the weights of the best validation on held-out objects so far; running the
 same command again resumes, and a finished run only reports.
+
+With ``ema_decay`` set, validation, ``best.pt`` and the ``model`` of ``checkpoint.pt`` are an
+exponential moving average of the weights (``torch.optim.swa_utils``); ``checkpoint.pt`` also
+keeps the raw training weights to resume from. The learning rate follows ``lr_schedule``, a
+function of the step alone, so resuming needs no scheduler state.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from vbes.config import ConfigError, to_dict
 from vbes.files import atomic_write_bytes
@@ -44,6 +51,13 @@ def _check_data(config: TrainConfig, data: DataSplits) -> None:
         raise ConfigError(f"data: scenes have {len(item['labels'])} labels for {len(data.behaviors)} behaviors")
 
 
+def learning_rate(config: TrainConfig, step: int) -> float:
+    """The learning rate of step ``step`` (0-based): constant, or a cosine from ``lr`` to 0 at ``steps``."""
+    if config.lr_schedule == "constant":
+        return config.lr
+    return 0.5 * config.lr * (1.0 + math.cos(math.pi * min(step, config.steps) / config.steps))
+
+
 def _write_json(path: Path, value: Any) -> None:
     atomic_write_bytes(path, json.dumps(value, indent=1).encode())
 
@@ -61,7 +75,7 @@ class _Run:
         resume = load_checkpoint(self.ckpt_path) if self.ckpt_path.exists() else None
         if resume is not None:
             self._check_resume(resume)
-            self.net.load_state_dict(resume["model"])
+            self.net.load_state_dict(resume.get("raw_model", resume["model"]))
             self.step, self.elapsed = resume["step"], resume["elapsed_s"]
             self.best, self.history = resume["best"], resume["history"]
         elif init is not None:
@@ -69,10 +83,21 @@ class _Run:
             if added:
                 print(f"new keys for {len(added)} behaviors: {', '.join(added)}")
         self.net.to(self.device)
+        self.ema = None
+        if config.ema_decay is not None:
+            self.ema = AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))
+            if resume is not None and "raw_model" in resume:
+                self.ema.module.load_state_dict(resume["model"])
+                self.ema.n_averaged.fill_(resume["ema_updates"])
         self.optimizer = torch.optim.Adam(self.net.trainable(config.mode), lr=config.lr)
         if resume is not None:
             self.optimizer.load_state_dict(resume["optimizer"])
         self.net.train()
+
+    @property
+    def served(self) -> SelectorNet:
+        """The weights validation sees and best.pt keeps: the moving average where there is one."""
+        return self.net if self.ema is None else self.ema.module  # type: ignore[return-value]
 
     def _check_resume(self, resume: dict[str, Any]) -> None:
         check_library(resume, self.data.behaviors, self.data.library, self.ckpt_path)
@@ -92,31 +117,39 @@ class _Run:
         items = collate([train[int(i)] for i in index])
         batch = to_batch(items, config.input_views, config.target_views, rng).to(self.device)
         terms = losses(self.net, self.net.forward_batch(batch, config.mode), batch, config.loss)
+        for group in self.optimizer.param_groups:
+            group["lr"] = learning_rate(config, self.step)
         self.optimizer.zero_grad(set_to_none=True)
         terms["total"].backward()
         self.optimizer.step()
+        if self.ema is not None:
+            self.ema.update_parameters(self.net)
         self.step += 1
         return {k: float(v.detach()) for k, v in terms.items()}
 
     def validate(self, elapsed: float) -> dict[str, Any]:
         """Validate, record, and keep best.pt when the headline figure improved."""
         config = self.config
-        metrics = validate(self.net, self.data.val, config, config.val_scenes)
+        metrics = validate(self.served, self.data.val, config, config.val_scenes)
         metrics.update(step=self.step, elapsed_s=round(elapsed, 1))
         self.history.append(metrics)
         score = headline(metrics, config.best_metric if config.use_labels else "loss")
         if self.best is None or score > self.best["score"]:
             self.best = {"score": score, "step": self.step, "metrics": metrics}
-            save_checkpoint(self.out / "best.pt", config, self.net, self.data.library, step=self.step, metrics=metrics)
+            save_checkpoint(
+                self.out / "best.pt", config, self.served, self.data.library, step=self.step, metrics=metrics
+            )
         _write_json(self.out / "history.json", self.history)
         return metrics
 
     def checkpoint(self) -> None:
+        ema = {} if self.ema is None else {"raw_model": self.net.state_dict(), "ema_updates": int(self.ema.n_averaged)}
         save_checkpoint(
             self.ckpt_path,
             self.config,
-            self.net,
+            self.served,
             self.data.library,
+            **ema,
             optimizer=self.optimizer.state_dict(),
             step=self.step,
             elapsed_s=self.elapsed,
