@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -432,6 +433,23 @@ def test_selector_validates_on_a_second_store_of_the_same_library_only(tmp_path,
         open_data(str(ref), views=2, val_spec=str(other))
     with pytest.raises(ConfigError, match=r"--val-data .*nowhere: no such scene store"):
         open_data(str(ref), views=2, val_spec=str(tmp_path / "nowhere"))
+
+
+def test_held_out_objects_keep_their_validation_views_while_training_redraws(config, tmp_path):
+    from vbes.selector.data import open_data, set_epoch
+
+    store = tmp_path / "train-only"
+    collect(replace(config, split="train"), store, workers=1, progress=False)
+    splits = open_data(str(store), views=2, val_fraction=0.25)
+
+    def drawn(source):
+        return [tuple(source[i]["view_ids"]) for i in range(len(source))]
+
+    objects = {split: {s[i]["object"] for i in range(len(s))} for split, s in (("t", splits.train), ("v", splits.val))}
+    assert objects["t"] and objects["v"] and not objects["t"] & objects["v"]
+    train, val = drawn(splits.train), drawn(splits.val)
+    set_epoch(splits.train, 3)
+    assert drawn(splits.train) != train and drawn(splits.val) == val
 
 
 def _config_with(library: Path) -> CollectConfig:

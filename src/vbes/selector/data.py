@@ -272,7 +272,9 @@ def _open_store(path: Path, views: int, val_fraction: float, seed: int) -> DataS
     val: SceneSource = SceneDataset(path, split="test", views=count, seed=seed + 1)
     if len(val) == 0:
         kept, held = split_by_object(train.objects, val_fraction, seed)
-        train, val = Subset(train, kept), Subset(train, held)
+        # a dataset of its own: training's set_epoch must not redraw the validation views
+        held_out = SceneDataset(path, split="train", views=count, seed=seed + 1)
+        train, val = Subset(train, kept), Subset(held_out, held)
     return DataSplits(train, val, list(probe.behaviors), probe.library.name)
 
 
