@@ -88,11 +88,14 @@ def test_keys_extension_keeps_every_existing_score(scenes, tmp_path):
 def test_views_are_drawn_with_a_held_out_query_and_every_scene_is_cropped_at_its_own_box(scenes):
     from vbes.selector.data import choose_views
 
-    inputs, query, targets = choose_views(8, 5, 3, 6, np.random.default_rng(0))
+    inputs, query, targets, others = choose_views(8, 5, 3, 6, np.random.default_rng(0))
     assert inputs.shape == (5, 3) and query.shape == (5, 1) and targets.shape == (5, 6)
     for b in range(5):
         assert query[b, 0] not in inputs[b] and set(inputs[b].tolist()) | {int(query[b, 0])} <= set(targets[b].tolist())
     assert choose_views(3, 2, 3, 8, np.random.default_rng(0))[1] is None  # no view to spare
+    assert others.shape == (5, 3) and choose_views(6, 2, 3, 8, np.random.default_rng(0))[3] is None
+    for b in range(5):
+        assert not set(others[b].tolist()) & (set(inputs[b].tolist()) | {int(query[b, 0])})
     config = tiny()
     net = SelectorNet(config.model, scenes.behaviors)
     batch = batch_of(scenes, config)
@@ -118,6 +121,43 @@ def test_afford_loss_is_bce_over_the_tried_behaviors_only():
     flipped = labels.clone()
     flipped[0, 2] = 0.0  # an untried behavior's label does not matter
     assert float(afford_loss(logits, flipped, mask)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_view_consistency_compares_two_disjoint_view_sets_of_the_same_object(scenes):
+    config = tiny()
+    config.loss.consistency = 0.5
+    torch.manual_seed(0)
+    net = SelectorNet(config.model, scenes.behaviors)
+    items = collate([scenes.train[i] for i in (0, 1)])
+    plain = to_batch(items, config.input_views, config.target_views, np.random.default_rng(3))
+    batch = to_batch(items, config.input_views, config.target_views, np.random.default_rng(3), others=True)
+    torch.testing.assert_close(batch.inputs.world_T_cam, plain.inputs.world_T_cam, rtol=0, atol=0)
+    assert batch.others.depth.shape[1] == config.input_views and config.views_per_scene == 5
+    out = net.forward_batch(batch)
+    terms = losses(net, out, batch, config.loss)
+    other = net.score(net.encode(batch.others), batch.box_center)
+    torch.testing.assert_close(terms["consistency"], ((out.logits - other) ** 2).mean())
+    halves = [afford_loss(lg, batch.labels, batch.label_mask) for lg in (out.logits, other)]
+    torch.testing.assert_close(terms["afford"], 0.5 * (halves[0] + halves[1]))
+    parts = sum(terms[k] for k in ("occupancy", "view", "afford", "detector")) + 0.5 * terms["consistency"]
+    torch.testing.assert_close(terms["total"], parts)
+    assert "consistency" not in losses(net, net.forward_batch(plain), plain, config.loss)
+    # keys mode: the gradient of the consistency term reaches the keys and nothing else
+    net.zero_grad()
+    losses(net, net.forward_batch(batch, "keys"), batch, config.loss)["consistency"].backward()
+    assert net.keys.keys.grad.abs().sum() > 0 and net.grnn.encoder.out.weight.grad is None
+    with pytest.raises(ConfigError, match="a second input set needs 5"):
+        to_batch(
+            collate([{**scenes.train[0], **_first_views(scenes.train[0], 4)}]),
+            2,
+            4,
+            np.random.default_rng(0),
+            others=True,
+        )
+
+
+def _first_views(item, n):
+    return {k: item[k][:n] for k in ("rgb", "depth", "intrinsics", "world_T_cam")}
 
 
 def test_the_selector_loss_alone_trains_the_3d_network(scenes):

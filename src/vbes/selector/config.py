@@ -81,6 +81,10 @@ class LossConfig:
     occupancy: float = 1.0
     view: float = 1.0
     detector: float = 1.0
+    consistency: float = 0.0
+    """View consistency (ours, not the paper's): each training scene is also lifted from a
+    second, disjoint set of input views, the afford loss is averaged over both, and this
+    weights the mean squared difference of the two sets' behavior logits (0: off, one set)."""
 
 
 @dataclass
@@ -133,6 +137,7 @@ class TrainConfig:
         require(self.target_views >= 1, "target_views", "an integer >= 1", self.target_views)
         require(self.batch_size >= 1, "batch_size", "an integer >= 1", self.batch_size)
         require(self.lr > 0, "lr", "a positive learning rate", self.lr)
+        require(self.loss.consistency >= 0, "loss.consistency", "a weight >= 0", self.loss.consistency)
         require(self.lr_schedule in ("constant", "cosine"), "lr_schedule", "constant or cosine", self.lr_schedule)
         ema = self.ema_decay
         require(ema is None or 0 < ema < 1, "ema_decay", "a decay in (0, 1)", ema)
@@ -161,10 +166,17 @@ class TrainConfig:
         return self.mode != "pretrain"
 
     @property
+    def view_consistency(self) -> bool:
+        """Whether training steps draw a second input set (the consistency loss is on)."""
+        return self.loss.consistency > 0 and self.mode != "pretrain"
+
+    @property
     def views_per_scene(self) -> int:
         """Views to load per scene: the occupancy-target views, and at least the inputs twice
-        (validation's second draw for view invariance) plus the view-prediction target."""
-        return max(self.target_views, 2 * self.input_views, self.input_views + 1)
+        (validation's second draw for view invariance) plus the view-prediction target (and
+        the second input set of the consistency loss)."""
+        second = 2 * self.input_views + 1 if self.view_consistency else 0
+        return max(self.target_views, 2 * self.input_views, self.input_views + 1, second)
 
 
 def _model(

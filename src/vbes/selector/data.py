@@ -83,6 +83,9 @@ class SceneBatch:
     box_half_extents: Tensor  # B x 3
     labels: Tensor | None  # B x N
     label_mask: Tensor | None  # B x N
+    others: ViewBatch | None = None
+    """A second set of input views per item, disjoint from the inputs and the query (for the
+    view-consistency loss), where asked for."""
 
     def to(self, device: torch.device | str) -> SceneBatch:
         def move(t: Any) -> Any:
@@ -92,6 +95,7 @@ class SceneBatch:
             *(move(t) for t in (self.inputs, self.query, self.targets, self.box_center, self.box_half_extents)),
             move(self.labels),
             move(self.label_mask),
+            move(self.others),
         )
 
 
@@ -163,21 +167,29 @@ def view_batch(rgb: Tensor, depth: Tensor, K: Tensor, world_T_cam: Tensor) -> Vi
 
 
 def choose_views(count: int, batch: int, input_views: int, target_views: int, rng: np.random.Generator) -> tuple:
-    """Per item a random order of its ``count`` views: the inputs, the query (or None) and the
-    occupancy-target views (all of them up to ``target_views``)."""
+    """Per item a random order of its ``count`` views: the inputs, the query (or None), the
+    occupancy-target views (all of them up to ``target_views``) and a second input set after
+    the query (None when there are too few views)."""
     if count < input_views:
         raise ConfigError(f"data: scenes have {count} views, the config lifts input_views={input_views}")
     order = torch.from_numpy(np.stack([rng.permutation(count) for _ in range(batch)]))
     inputs = order[:, :input_views]
     query = order[:, input_views : input_views + 1] if count > input_views else None
     targets = order[:, : max(input_views + 1, min(target_views, count))]
-    return inputs, query, targets
+    others = order[:, input_views + 1 : 2 * input_views + 1] if count > 2 * input_views else None
+    return inputs, query, targets, others
 
 
 def to_batch(
-    collated: dict[str, Any], input_views: int, target_views: int, rng: np.random.Generator, labels: bool = True
+    collated: dict[str, Any],
+    input_views: int,
+    target_views: int,
+    rng: np.random.Generator,
+    labels: bool = True,
+    others: bool = False,
 ) -> SceneBatch:
-    """A :class:`SceneBatch` from collated items, with the views of every item drawn by ``rng``."""
+    """A :class:`SceneBatch` from collated items, with the views of every item drawn by ``rng``;
+    ``others``: with a second input set (the draw of the rest is the same either way)."""
     for b in range(collated["rgb"].shape[0]):
         check_views(
             collated["rgb"][b].numpy(),
@@ -188,7 +200,9 @@ def to_batch(
         )
     views = view_batch(collated["rgb"], collated["depth"], collated["intrinsics"], collated["world_T_cam"])
     b, s = views.depth.shape[:2]
-    inputs, query, targets = choose_views(s, b, input_views, target_views, rng)
+    inputs, query, targets, second = choose_views(s, b, input_views, target_views, rng)
+    if others and second is None:
+        raise ConfigError(f"data: scenes have {s} views, a second input set needs {2 * input_views + 1}")
     return SceneBatch(
         inputs=views.select(inputs),
         query=None if query is None else views.select(query),
@@ -197,6 +211,7 @@ def to_batch(
         box_half_extents=collated["box_half_extents"].float(),
         labels=collated["labels"].float() if labels and "labels" in collated else None,
         label_mask=collated["label_mask"].float() if labels and "label_mask" in collated else None,
+        others=views.select(second) if others and second is not None else None,
     )
 
 

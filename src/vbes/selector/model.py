@@ -68,6 +68,8 @@ class Outputs:
     scene: SceneFeatures | ViewBatch
     """The 3D features, or (2D features) the views themselves: crops are cut per object."""
     logits: Tensor | None = None
+    logits_other: Tensor | None = None
+    """Logits of the same objects from the batch's second input set (view consistency)."""
     occupancy: Tensor | None = None
     occupied: Tensor | None = None
     free: Tensor | None = None
@@ -133,14 +135,21 @@ class SelectorNet(nn.Module):
     def predict_view(self, scene: SceneFeatures, query: ViewBatch) -> Tensor:
         return self.view(scene.features, scene.grid, query.K[:, 0], query.world_T_cam[:, 0], query.image_size)
 
+    def _scores_of(self, views: ViewBatch, centers: Tensor, mode: Mode) -> tuple[SceneFeatures | ViewBatch, Tensor]:
+        """The features of ``views`` (frozen in keys mode) and the logits at ``centers``."""
+        with torch.set_grad_enabled(torch.is_grad_enabled() and mode != "keys"):
+            scene = self.encode(views)
+        return scene, self.score(scene, centers)
+
     def forward_batch(self, batch: SceneBatch, mode: Mode = "joint") -> Outputs:
-        """Everything the losses of ``mode`` (and the validation figures) need."""
-        if not self.has_3d:
-            return Outputs(batch.inputs, logits=self.score(batch.inputs, batch.box_center))
-        if mode == "keys":
-            with torch.no_grad():
-                scene = self.encode(batch.inputs)
-            return Outputs(scene, logits=self.score(scene, batch.box_center))
+        """Everything the losses of ``mode`` (and the validation figures) need; the logits of
+        the second input set too where the batch has one."""
+        other = None
+        if batch.others is not None and mode != "pretrain":
+            other = self._scores_of(batch.others, batch.box_center, mode)[1]
+        if not self.has_3d or mode == "keys":
+            scene, logits = self._scores_of(batch.inputs, batch.box_center, mode)
+            return Outputs(scene, logits=logits, logits_other=other)
         scene = self.encode(batch.inputs)
         t = batch.targets
         occupied, free = occupancy_target(t.depth, t.K, t.world_T_cam, scene.grid)
@@ -149,7 +158,7 @@ class SelectorNet(nn.Module):
             out.view = self.predict_view(scene, batch.query)
             out.view_target = view_target(batch.query.rgb[:, 0], self.config.view.size)
         if mode == "joint":
-            out.logits = self.score(scene, batch.box_center)
+            out.logits, out.logits_other = self.score(scene, batch.box_center), other
             out.detector = self.detector(scene.features)
         return out
 
@@ -177,7 +186,13 @@ def losses(net: SelectorNet, out: Outputs, batch: SceneBatch, weights: LossConfi
         total = total + weights.view * terms["view"]
     if out.logits is not None and batch.labels is not None and batch.label_mask is not None:
         terms["afford"] = afford_loss(out.logits, batch.labels, batch.label_mask)
+        if out.logits_other is not None:
+            other = afford_loss(out.logits_other, batch.labels, batch.label_mask)
+            terms["afford"] = 0.5 * (terms["afford"] + other)
         total = total + weights.lambda_afford * terms["afford"]
+    if out.logits is not None and out.logits_other is not None:
+        terms["consistency"] = nnf.mse_loss(out.logits, out.logits_other)
+        total = total + weights.consistency * terms["consistency"]
     if out.detector is not None and isinstance(out.scene, SceneFeatures):
         grid = out.scene.grid
         terms["detector"] = detector_loss(

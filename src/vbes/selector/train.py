@@ -115,7 +115,8 @@ class _Run:
         set_epoch(train, self.step * config.batch_size // len(train))
         index = rng.choice(len(train), config.batch_size, replace=len(train) < config.batch_size)
         items = collate([train[int(i)] for i in index])
-        batch = to_batch(items, config.input_views, config.target_views, rng).to(self.device)
+        batch = to_batch(items, config.input_views, config.target_views, rng, others=config.view_consistency)
+        batch = batch.to(self.device)
         terms = losses(self.net, self.net.forward_batch(batch, config.mode), batch, config.loss)
         for group in self.optimizer.param_groups:
             group["lr"] = learning_rate(config, self.step)
