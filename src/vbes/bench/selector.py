@@ -52,7 +52,7 @@ def bench_selector(preset: str = "small", steps: int = 10, rounds: int = 3, scen
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
     rng = np.random.default_rng(0)
     items = [data.train[i % len(data.train)] for i in range(config.batch_size)]
-    batch = to_batch(collate(items), config.input_views, config.target_views, rng)
+    batch = to_batch(collate(items), config.input_views, config.target_views, rng, others=config.view_consistency)
 
     def train_step() -> None:
         terms = losses(net, net.forward_batch(batch, config.mode), batch, config.loss)

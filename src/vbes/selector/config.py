@@ -2,8 +2,10 @@
 
 * ``tiny``: seconds on one core; for the tests.
 * ``small``: the CPU default: a 32 x 32 x 16 memory of 2 cm cells over 0.64 x 0.64 x 0.32 m
-  (features at full resolution), 3 input views, 8^3 x 16 crops; ~9 training samples/s on
-  one core, so 6000 steps of batch 2 fit the 30-minute limit on 2 cores.
+  (features at full resolution), 3 input views, 8^3 x 16 crops, the view-consistency loss
+  (a second input set per scene: AUC and selection up on held-out objects, BENCHMARKS);
+  ~7 training samples/s on 2 cores, so the best validation of 6000 steps of batch 2 comes
+  within the 30-minute limit.
 * ``paper``: the authors' numbers (SPEC section 4): 64^3 memory over 1 m, a 32^3 feature grid,
   5 input views, 16^3 x 64 object crops, 32 depth planes at 64 x 64, Adam 1e-3, batch 2,
   40k iterations; for a GPU.
@@ -212,7 +214,15 @@ def small() -> TrainConfig:
     crops2d = Crops2DConfig(image=32, channels=(32, 64, 128), feature_dim=256)
     model = _model(GridConfig(shape=(16, 32, 32)), (16, 32, 64), 16, (32, 16), crop_cells=8, crops2d=crops2d)
     return TrainConfig(
-        "small", model, input_views=3, target_views=8, steps=6000, time_limit_min=30.0, val_every=500, val_scenes=120
+        "small",
+        model,
+        LossConfig(consistency=1.0),
+        input_views=3,
+        target_views=8,
+        steps=6000,
+        time_limit_min=30.0,
+        val_every=500,
+        val_scenes=120,
     )
 
 
