@@ -396,6 +396,16 @@ def test_commands_train_predict_picture_and_bench(scenes, tmp_path, capsys):
     assert run_cli(["selector", "pictures", ckpt, *scene, "--out", str(tmp_path / "pics")]) == 0
     (png,) = (tmp_path / "pics").iterdir()
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # validate: the figures training recorded for best.pt, from the same held-out scenes
+    figures = tmp_path / "val.json"
+    assert run_cli(["selector", "validate", ckpt, "--data", "sim:grasp-tiny:4", "--json", str(figures)]) == 0
+    printed = capsys.readouterr().out
+    assert "selection (stored outcome of the top behavior)" in printed and "view invariance" in printed
+    recorded, again = load_checkpoint(out / "best.pt")["metrics"], json.loads(figures.read_text())["metrics"]
+    for key in ("auc", "selection", "oracle", "view_invariance", "detector_iou", "occupancy_iou", "view_l2"):
+        assert again[key] == pytest.approx(recorded[key], abs=1e-6), key
+    with pytest.raises(ConfigError, match=r"--data .*none: no such scene store"):
+        run_cli(["selector", "validate", ckpt, "--data", str(tmp_path / "none")])
     assert run_cli(["bench", "selector", "--preset", "tiny", "--steps", "1", "--rounds", "1"]) == 0
     printed = capsys.readouterr().out
     assert "baseline" in printed and "samples/s" in printed and "of the matmul rate" in printed

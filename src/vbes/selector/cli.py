@@ -132,6 +132,58 @@ def _cmd_selector_predict(args: argparse.Namespace) -> int:
     return 0
 
 
+#: What ``vbes selector validate`` prints, in order: (key, label).
+VALIDATE_FIGURES = (
+    ("auc", "success-prediction ROC-AUC"),
+    ("oracle", "oracle (any behavior succeeded)"),
+    ("best_single", "best single behavior"),
+    ("random", "random behavior"),
+    ("selection_over_oracle", "selection / oracle"),
+    ("selection_detected", "selection, detected box"),
+    ("selection_depth_box", "selection, box from depth"),
+    ("view_invariance", "view invariance (same top behavior from 3 other views)"),
+    ("view_invariance_outcome", "same stored outcome from 3 other views"),
+    ("detector_iou", "detector mean 3D IoU"),
+    ("detector_ap25", "detector AP@0.25"),
+    ("depth_box_iou", "box from depth mean 3D IoU"),
+    ("occupancy_iou", "occupancy IoU"),
+    ("occupancy_iou_above_table", "occupancy IoU above the table"),
+    ("view_l2", "view-prediction L2"),
+)
+
+
+def _cmd_selector_validate(args: argparse.Namespace) -> int:
+    from vbes.config import to_dict
+    from vbes.evaluation.stats import Rate
+    from vbes.files import atomic_write_bytes
+    from vbes.selector.checkpoint import checkpoint_config, load_checkpoint, load_net
+    from vbes.selector.data import open_data
+    from vbes.selector.validate import validate
+
+    _threads(args)
+    path = Path(args.checkpoint)
+    config = checkpoint_config(load_checkpoint(path), path)
+    data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False)
+    net, config, payload = load_net(path, data.behaviors, data.library)
+    source = data.val if args.split == "val" else data.train
+    metrics = validate(net, source, config, args.scenes)
+    n = metrics.get("selection_scenes") or 0
+    what = "held-out" if args.split == "val" else "training"
+    print(f"{path} (step {payload.get('step')}) on {metrics['scenes']} {what} scenes of {args.data}")
+    if n:
+        picked = Rate(round(metrics["selection"] * n), n)
+        print(f"  selection (stored outcome of the top behavior): {picked} on {n} scenes with every behavior tried")
+    for key, label in VALIDATE_FIGURES:
+        if metrics.get(key) is not None:
+            print(f"  {label}: {_fmt(metrics[key])}")
+    if args.json:
+        record = {"checkpoint": str(path), "step": payload.get("step"), "data": args.data, "split": args.split}
+        body = {**record, "config": to_dict(config), "metrics": metrics}
+        atomic_write_bytes(Path(args.json), json.dumps(body, indent=1).encode())
+        print(f"figures: {args.json}")
+    return 0
+
+
 def _cmd_selector_pictures(args: argparse.Namespace) -> int:
     from vbes.selector.checkpoint import checkpoint_config, load_checkpoint, load_net
     from vbes.selector.pictures import write_pictures
@@ -238,13 +290,13 @@ def _scene_options(parser: argparse.ArgumentParser) -> None:
 
 
 def add_commands(sub: Any) -> Any:
-    """Add ``train selector`` and the ``selector`` group (predict, pictures) to the top-level
+    """Add ``train selector`` and the ``selector`` group (predict, validate, pictures) to the top-level
     subparsers of ``vbes``; returns the ``train`` group for other trainable parts."""
     train = sub.add_parser("train", help="train learned components (the selector, the imitation baselines)")
     train_sub = train.add_subparsers(dest="train", required=True, metavar="WHAT")
     add_train_selector(train_sub)
 
-    sel = sub.add_parser("selector", help="use a trained selector: predict, pictures")
+    sel = sub.add_parser("selector", help="use a trained selector: predict, validate, pictures")
     sel_sub = sel.add_subparsers(dest="selector_cmd", required=True, metavar="ACTION")
     pr = sel_sub.add_parser(
         "predict",
@@ -260,6 +312,21 @@ def add_commands(sub: Any) -> Any:
     pr.add_argument("--device", default="cpu", help="cpu or cuda[:N] (default: cpu)")
     pr.add_argument("--json", action="store_true", help="also print the result as one JSON line")
     pr.set_defaults(func=_cmd_selector_predict)
+    val = sel_sub.add_parser(
+        "validate",
+        help="every held-out figure of a checkpoint on a scene store (selection, view invariance, detector...)",
+        description="Validate a checkpoint as training does, on --data's held-out scenes: its test split, or "
+        "else the share of training objects the training run held out (same seed). Prints selection success "
+        "with its 95%% interval against the oracle, best single and random behavior, ROC-AUC, view invariance, "
+        "the detector's IoU and AP@0.25, occupancy IoU and view-prediction L2.",
+    )
+    val.add_argument("checkpoint", help="selector checkpoint (best.pt or checkpoint.pt of a run)")
+    val.add_argument("--data", required=True, help=DATA_HELP)
+    val.add_argument("--split", choices=["val", "train"], default="val", help="scenes of --data (default: val)")
+    val.add_argument("--scenes", type=int, default=None, help="validate on at most this many scenes (default: all)")
+    val.add_argument("--json", default=None, help="also write the figures, checkpoint and config to this file")
+    _threads_option(val)
+    val.set_defaults(func=_cmd_selector_validate)
     pic = sel_sub.add_parser(
         "pictures",
         help="input views, predicted vs true occupancy and held-out view, behavior scores (PNG)",

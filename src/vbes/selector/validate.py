@@ -73,7 +73,8 @@ def _boxes(net: SelectorNet, out: Any, batch: SceneBatch, sums: dict, detections
 @torch.no_grad()
 def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: int | None = None) -> dict[str, Any]:
     """Loss terms, ROC-AUC, selection success (GT, detected and depth boxes) against oracle /
-    best single / random, detector IoU and AP@0.25, occupancy IoU, view L2, view invariance."""
+    best single / random, detector IoU and AP@0.25, occupancy IoU, view L2, view invariance
+    (the same top behavior from a disjoint set of views; and the same stored outcome of it)."""
     was_training = net.training
     device = next(net.parameters()).device
     net.eval()
@@ -81,7 +82,7 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
     step = max(config.batch_size, 4)
     sums: dict[str, list[float]] = defaultdict(list)
     probs: dict[str, list[np.ndarray]] = defaultdict(list)
-    labels, masks, same = [], [], []
+    labels, masks, same, same_outcome = [], [], [], []
     detections: dict[str, list] = {"scores": [], "hits": []}
     for start in range(0, n, step):
         collated = collate([data[i] for i in range(start, min(n, start + step))])
@@ -106,7 +107,13 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
         other = _other_views(collated, batch, config.input_views, rng)
         if other is not None:
             again = net.score(net.encode(other), gt_c)
-            same += (again.argmax(1) == out.logits.argmax(1)).tolist()
+            first, second = out.logits.argmax(1), again.argmax(1)
+            same += (second == first).tolist()
+            if batch.labels is not None and batch.label_mask is not None:
+                rows = torch.arange(len(first), device=first.device)
+                tried = (batch.label_mask[rows, first] > 0.5) & (batch.label_mask[rows, second] > 0.5)
+                agree = (batch.labels[rows, first] > 0.5) == (batch.labels[rows, second] > 0.5)
+                same_outcome += agree[tried].tolist()
         if batch.labels is not None and batch.label_mask is not None:
             labels.append(batch.labels.cpu().numpy())
             masks.append(batch.label_mask.cpu().numpy())
@@ -115,6 +122,8 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
     if detections["scores"]:
         result["detector_ap25"] = average_precision(np.array(detections["scores"]), np.array(detections["hits"]), n)
     result["view_invariance"] = float(np.mean(same)) if same else None
+    # the same stored outcome of the two choices: many behaviors are equivalent on one object
+    result["view_invariance_outcome"] = float(np.mean(same_outcome)) if same_outcome else None
     if labels:
         y, m = np.concatenate(labels), np.concatenate(masks)
         p = np.concatenate(probs["gt"])
