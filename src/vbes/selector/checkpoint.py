@@ -1,5 +1,8 @@
 """Selector checkpoints: one file with the config, the behavior library, weights and (for
-resuming) the optimizer, written atomically; a checkpoint of another library is refused."""
+resuming) the optimizer, written atomically; a checkpoint of another library is refused.
+
+``model`` holds the weights to use: the moving average where training kept one (``ema_decay``),
+whose ``checkpoint.pt`` also carries ``raw_model`` and ``ema_updates`` to resume from."""
 
 from __future__ import annotations
 
