@@ -317,7 +317,7 @@ def add_commands(sub: Any) -> Any:
         help="every held-out figure of a checkpoint on a scene store (selection, view invariance, detector...)",
         description="Validate a checkpoint as training does, on --data's held-out scenes: its test split, or "
         "else the share of training objects the training run held out (same seed). Prints selection success "
-        "with its 95%% interval against the oracle, best single and random behavior, ROC-AUC, view invariance, "
+        "with its 95% interval against the oracle, best single and random behavior, ROC-AUC, view invariance, "
         "the detector's IoU and AP@0.25, occupancy IoU and view-prediction L2.",
     )
     val.add_argument("checkpoint", help="selector checkpoint (best.pt or checkpoint.pt of a run)")
