@@ -156,15 +156,15 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     from vbes.config import to_dict
     from vbes.evaluation.stats import Rate
     from vbes.files import atomic_write_bytes
-    from vbes.selector.checkpoint import checkpoint_config, load_checkpoint, load_net
+    from vbes.selector.checkpoint import check_library, load_net
     from vbes.selector.data import open_data
     from vbes.selector.validate import validate
 
     _threads(args)
     path = Path(args.checkpoint)
-    config = checkpoint_config(load_checkpoint(path), path)
+    net, config, payload = load_net(path)
     data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False)
-    net, config, payload = load_net(path, data.behaviors, data.library)
+    check_library(payload, data.behaviors, data.library, path)
     source = data.val if args.split == "val" else data.train
     metrics = validate(net, source, config, args.scenes)
     n = metrics.get("selection_scenes") or 0
