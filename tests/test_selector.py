@@ -156,6 +156,32 @@ def test_view_consistency_compares_two_disjoint_view_sets_of_the_same_object(sce
         )
 
 
+def test_crop_jitter_moves_the_crops_but_not_the_detector_target(scenes, tmp_path):
+    config = tiny()
+    config.loss.consistency = 0.5
+    torch.manual_seed(0)
+    net = SelectorNet(config.model, scenes.behaviors)
+    items = collate([scenes.train[i] for i in (0, 1)])
+    batch = to_batch(items, config.input_views, config.target_views, np.random.default_rng(3), others=True)
+    moved = batch.box_center + torch.tensor([[0.03, -0.02, 0.01], [-0.01, 0.0, 0.02]])
+    with torch.no_grad():
+        plain, out = net.forward_batch(batch), net.forward_batch(batch, "joint", moved)
+        torch.testing.assert_close(out.logits, net.score(out.scene, moved))
+        torch.testing.assert_close(out.logits_other, net.score(net.encode(batch.others), moved))
+        assert not torch.allclose(out.logits, plain.logits)
+        a, b = losses(net, plain, batch, config.loss), losses(net, out, batch, config.loss)
+    torch.testing.assert_close(a["detector"], b["detector"], rtol=0, atol=0)
+    assert not torch.isclose(a["afford"], b["afford"])
+    # in training: the same data and initial weights, other crops, so other trained weights
+    runs = {j: tmp_path / f"jitter{j}" for j in (0.0, 0.02)}
+    for j, out_dir in runs.items():
+        train_selector(tiny(steps=2, val_every=2, checkpoint_every=2, crop_jitter=j), scenes, out_dir, progress=False)
+    keys = [load_checkpoint(p / "checkpoint.pt")["model"]["keys.keys"] for p in runs.values()]
+    assert not torch.allclose(keys[0], keys[1])
+    with pytest.raises(ConfigError, match="crop_jitter: expected a std >= 0"):
+        tiny(crop_jitter=-0.01).validate()
+
+
 def _first_views(item, n):
     return {k: item[k][:n] for k in ("rgb", "depth", "intrinsics", "world_T_cam")}
 

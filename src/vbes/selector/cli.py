@@ -36,6 +36,7 @@ def _train_config(args: argparse.Namespace):
         "time_limit_min": args.time_limit,
         "lr_schedule": args.lr_schedule,
         "ema_decay": args.ema_decay,
+        "crop_jitter": args.crop_jitter,
         "val_every": args.val_every,
         "seed": args.seed,
         "device": args.device,
@@ -271,6 +272,13 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         default=None,
         help="validate and keep best.pt on a moving average of the weights with this decay per step, "
         "e.g. 0.999 (default: the preset's)",
+    )
+    tr.add_argument(
+        "--crop-jitter",
+        type=float,
+        default=None,
+        help="std in metres of noise on each training crop centre, so the keys tolerate detected boxes "
+        "(default: the preset's)",
     )
     tr.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
     tr.add_argument("--device", default=None, help="cpu or cuda[:N] (default: the preset's; paper: cuda)")

@@ -110,6 +110,10 @@ class TrainConfig:
     ema_decay: float | None = None
     """Validate and keep best.pt on an exponential moving average of the weights with this
     decay per step (e.g. 0.999: about the last 1000 steps); None: the raw weights."""
+    crop_jitter: float = 0.0
+    """Std (metres) of Gaussian noise added per axis to each training sample's crop centre
+    (the detector still learns the true box): keys that tolerate the detector's centre
+    errors (median ~1 cm on held-out objects); 0: crops at the true centres (the paper)."""
     steps: int = 3000
     time_limit_min: float | None = None
     """Stop (checkpointed, resumable) once training has run this long."""
@@ -143,6 +147,7 @@ class TrainConfig:
         require(self.lr_schedule in ("constant", "cosine"), "lr_schedule", "constant or cosine", self.lr_schedule)
         ema = self.ema_decay
         require(ema is None or 0 < ema < 1, "ema_decay", "a decay in (0, 1)", ema)
+        require(self.crop_jitter >= 0, "crop_jitter", "a std >= 0 (metres)", self.crop_jitter)
         require(self.steps >= 1, "steps", "an integer >= 1", self.steps)
         for name in ("val_every", "checkpoint_every", "log_every"):
             require(getattr(self, name) >= 1, name, "an integer >= 1", getattr(self, name))

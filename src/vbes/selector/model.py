@@ -141,14 +141,16 @@ class SelectorNet(nn.Module):
             scene = self.encode(views)
         return scene, self.score(scene, centers)
 
-    def forward_batch(self, batch: SceneBatch, mode: Mode = "joint") -> Outputs:
+    def forward_batch(self, batch: SceneBatch, mode: Mode = "joint", crop_center: Tensor | None = None) -> Outputs:
         """Everything the losses of ``mode`` (and the validation figures) need; the logits of
-        the second input set too where the batch has one."""
+        the second input set too where the batch has one. ``crop_center [B, 3]``: where the
+        objects are cropped for the logits (default: the true box centres)."""
+        at = batch.box_center if crop_center is None else crop_center
         other = None
         if batch.others is not None and mode != "pretrain":
-            other = self._scores_of(batch.others, batch.box_center, mode)[1]
+            other = self._scores_of(batch.others, at, mode)[1]
         if not self.has_3d or mode == "keys":
-            scene, logits = self._scores_of(batch.inputs, batch.box_center, mode)
+            scene, logits = self._scores_of(batch.inputs, at, mode)
             return Outputs(scene, logits=logits, logits_other=other)
         scene = self.encode(batch.inputs)
         t = batch.targets
@@ -158,7 +160,7 @@ class SelectorNet(nn.Module):
             out.view = self.predict_view(scene, batch.query)
             out.view_target = view_target(batch.query.rgb[:, 0], self.config.view.size)
         if mode == "joint":
-            out.logits, out.logits_other = self.score(scene, batch.box_center), other
+            out.logits, out.logits_other = self.score(scene, at), other
             out.detector = self.detector(scene.features)
         return out
 

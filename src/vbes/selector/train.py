@@ -117,7 +117,11 @@ class _Run:
         items = collate([train[int(i)] for i in index])
         batch = to_batch(items, config.input_views, config.target_views, rng, others=config.view_consistency)
         batch = batch.to(self.device)
-        terms = losses(self.net, self.net.forward_batch(batch, config.mode), batch, config.loss)
+        at = None
+        if config.crop_jitter > 0:
+            noise = rng.normal(0.0, config.crop_jitter, size=tuple(batch.box_center.shape))
+            at = batch.box_center + torch.as_tensor(noise, dtype=batch.box_center.dtype, device=self.device)
+        terms = losses(self.net, self.net.forward_batch(batch, config.mode, at), batch, config.loss)
         for group in self.optimizer.param_groups:
             group["lr"] = learning_rate(config, self.step)
         self.optimizer.zero_grad(set_to_none=True)
