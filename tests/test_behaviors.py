@@ -300,3 +300,22 @@ def test_entry_point_kinds_are_loaded(monkeypatch):
     assert "from-entry-point" in kinds() and loaded == [True]
     kinds()
     assert loaded == [True]  # entry points are loaded once
+
+
+def test_grasp_mirror_images_pair_sides_and_yaws_and_other_kinds_have_none():
+    from vbes.behaviors.base import mirror_permutation
+    from vbes.behaviors.evaluate import library_spec
+
+    spec = grasp_library_spec()
+    names = [b.name for b in spec.behaviors]
+    perm = mirror_permutation(spec)
+    assert [perm[perm[i]] for i in range(len(perm))] == list(range(len(perm)))  # an involution
+    pairs = {names[i]: names[j] for i, j in enumerate(perm)}
+    expected = {"top-y000-d10": "top-y000-d10", "top-y090-d23": "top-y090-d23", "top-y060-d23": "top-y120-d23"}
+    expected |= {"left-e81-d10": "right-e81-d10", "far-e45-d23": "far-e45-d23", "top-y150-d10": "top-y030-d10"}
+    assert {k: pairs[k] for k in expected} == expected
+    assert sum(i != j for i, j in enumerate(perm)) == 20  # per depth: 4 top yaws and 3 + 3 sides move
+    with pytest.raises(ConfigError, match=r"behavior .top-y030-d10. has no mirror image \(it is not in the library\)"):
+        mirror_permutation(LibrarySpec("half", "grasp", spec.behaviors[:2]))
+    with pytest.raises(ConfigError, match="kind 'push-scripted' has none"):
+        mirror_permutation(library_spec("push-scripted"))

@@ -108,3 +108,26 @@ def test_point_on_segment_against_hand_values():
     assert geometry.point_on_segment(np.array([-1.0, 0.0, 1.0]), a, b) == pytest.approx((0.0, 2**0.5))
     assert geometry.point_on_segment(np.array([3.0, 0.0, 0.0]), a, b) == pytest.approx((1.0, 1.0))
     assert geometry.point_on_segment(np.array([1.0, 2.0, 0.0]), a, a) == pytest.approx((0.0, 5**0.5))
+
+
+def test_mirrored_views_see_the_mirrored_world_at_flipped_pixels():
+    rng = np.random.default_rng(1)
+    h, w, y0 = 6, 8, 0.15
+    K = geometry.intrinsics_from_fovy(50.0, w, h)
+    K[0, 2] = 3.7  # off-centre, so the principal point must move too
+    pose = geometry.look_at([0.9, -0.6, 0.7], [0.0, 0.1, 0.1])
+    rgb = rng.integers(0, 255, size=(1, h, w, 3), dtype=np.uint8)
+    depth = rng.uniform(0.5, 1.5, size=(1, h, w)).astype(np.float32)
+    rgb_m, depth_m, k_m, pose_m = geometry.mirror_views_y(rgb, depth, K[None], pose[None], y0)
+    assert geometry.is_rigid(pose_m[0]) and k_m[0, 0, 2] == pytest.approx(w - 3.7)
+    assert rgb_m[0, 2, 0].tolist() == rgb[0, 2, w - 1].tolist() and depth_m[0, 4, 1] == depth[0, 4, w - 2]
+    # a world point and its reflection: pixel (u, v, z) -> (W - u, v, z)
+    pts = rng.uniform(-0.2, 0.2, size=(20, 3)) + [0.0, 0.1, 0.1]
+    mirrored = pts * [1, -1, 1] + [0, 2 * y0, 0]
+    np.testing.assert_allclose(geometry.transform_points(geometry.mirror_y_transform(y0), pts), mirrored)
+    uvz, uvz_m = geometry.project(K, pose, pts), geometry.project(k_m[0], pose_m[0], mirrored)
+    np.testing.assert_allclose(uvz_m, np.stack([w - uvz[:, 0], uvz[:, 1], uvz[:, 2]], 1), atol=1e-9)
+    # every pixel of the mirrored depth lifts to the reflection of the original pixel's point
+    back = geometry.unproject_depth(depth[0], K, pose).reshape(h, w, 3)[:, ::-1]
+    back_m = geometry.unproject_depth(depth_m[0], k_m[0], pose_m[0]).reshape(h, w, 3)
+    np.testing.assert_allclose(back_m, back * [1, -1, 1] + [0, 2 * y0, 0], atol=1e-5)

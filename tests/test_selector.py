@@ -182,6 +182,42 @@ def test_crop_jitter_moves_the_crops_but_not_the_detector_target(scenes, tmp_pat
         tiny(crop_jitter=-0.01).validate()
 
 
+def test_a_mirrored_scene_lifts_to_the_flipped_grid_with_the_mirror_images_labels(scenes, tmp_path):
+    from vbes.behaviors.base import mirror_permutation
+    from vbes.perception.geometry import occupancy_target
+    from vbes.selector.data import mirror_item, view_batch
+
+    config = tiny()
+    perm = mirror_permutation(scenes.spec)
+    names = scenes.behaviors
+    assert names[perm[names.index("top-y030-d10")]] == "top-y150-d10"
+    assert names[perm[names.index("right-e63-d23")]] == "left-e63-d23"
+    item = scenes.train[0]
+    y0 = float(config.model.table_top_center[1])
+    mirrored = mirror_item(item, y0, perm)
+    assert mirrored["box_center"][1] == pytest.approx(2 * y0 - item["box_center"][1])
+    np.testing.assert_array_equal(mirrored["labels"], item["labels"][perm])
+    assert item["labels"][perm].tolist() != item["labels"].tolist()  # some pair differs on this scene
+    # the grid is symmetric about y0: the mirrored views' occupancy is the original's flipped in y
+    grid = config.model.grid.voxel_grid(config.model.table_top_center)
+
+    def occupied(it):
+        views = view_batch(*(torch.as_tensor(it[k][None]) for k in ("rgb", "depth", "intrinsics", "world_T_cam")))
+        return occupancy_target(views.depth, views.K, views.world_T_cam, grid)[0]
+
+    a, b = occupied(item).flip(-2), occupied(mirrored)
+    assert a.sum() > 20 and (a == b).float().mean() > 0.995
+    # training mirrors half its scenes; a library with a behavior lacking its mirror image is refused
+    runs = {m: tmp_path / f"mirror{m}" for m in (False, True)}
+    for m, out_dir in runs.items():
+        train_selector(tiny(steps=2, val_every=2, checkpoint_every=2, mirror=m), scenes, out_dir, progress=False)
+    keys = [load_checkpoint(p / "checkpoint.pt")["model"]["keys.keys"] for p in runs.values()]
+    assert not torch.allclose(keys[0], keys[1])
+    lopsided = replace(scenes.spec, behaviors=[b for b in scenes.spec.behaviors if b.name != "left-e45-d10"])
+    with pytest.raises(ConfigError, match="'right-e45-d10' has no mirror image"):
+        train_selector(tiny(steps=1, mirror=True), replace(scenes, spec=lopsided), tmp_path / "bad", progress=False)
+
+
 def _first_views(item, n):
     return {k: item[k][:n] for k in ("rgb", "depth", "intrinsics", "world_T_cam")}
 

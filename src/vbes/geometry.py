@@ -140,6 +140,31 @@ def unproject_depth(
     return transform_points(world_T_cam, np.stack([x, y, z], axis=1))
 
 
+def mirror_y_transform(y0: float) -> np.ndarray:
+    """The reflection ``y -> 2 y0 - y`` through the vertical x-z plane at ``y = y0`` (4 x 4;
+    not rigid: its determinant is -1)."""
+    m = np.diag([1.0, -1.0, 1.0, 1.0])
+    m[1, 3] = 2.0 * y0
+    return m
+
+
+def mirror_views_y(
+    rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, world_T_cam: np.ndarray, y0: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Posed views ``S x H x W (x 3)`` of the scene mirrored through the plane ``y = y0``, exactly:
+    each image flipped left-right, ``cx -> W - cx``, and the pose ``M @ world_T_cam @ F`` with
+    ``M`` the world reflection and ``F`` the flip of the camera's x axis (so the pose stays a
+    rotation). A world point ``p`` seen at ``(u, v, z)`` is seen at ``(W - u, v, z)`` as ``M p``."""
+    width = depth.shape[-1]
+    flip_x = np.diag([-1.0, 1.0, 1.0, 1.0])
+    poses = mirror_y_transform(y0) @ np.asarray(world_T_cam, dtype=np.float64) @ flip_x
+    k = np.array(K, dtype=np.float64, copy=True)
+    k[..., 0, 2] = width - k[..., 0, 2]
+    rgb_m = np.ascontiguousarray(np.asarray(rgb)[..., ::-1, :])
+    depth_m = np.ascontiguousarray(np.asarray(depth)[..., ::-1])
+    return rgb_m, depth_m, k.astype(np.asarray(K).dtype), poses.astype(np.asarray(world_T_cam).dtype)
+
+
 def box_corners(center: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
     """The 8 corners (``8 x 3``) of an axis-aligned box."""
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])

@@ -68,6 +68,11 @@ class Behavior(ABC):
     def spec(self) -> BehaviorSpec:
         return BehaviorSpec(self.name, self.kind, to_dict(self.params))
 
+    def mirrored(self) -> Any | None:
+        """Parameters of this behavior's mirror image through a vertical x-z plane (what does on
+        the mirrored scene what this does here), or None where the kind knows none."""
+        return None
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r})"
 
@@ -161,3 +166,25 @@ def build_library(spec: LibrarySpec, where: str = "library") -> list[Behavior]:
     if not spec.behaviors:
         raise ConfigError(f"{where}.behaviors: expected at least one behavior")
     return [make_behavior(b, f"{where}.behaviors[{i}]") for i, b in enumerate(spec.behaviors)]
+
+
+def _params_key(kind: str, params: Any) -> str:
+    rounded = {k: round(v, 9) if isinstance(v, float) else v for k, v in to_dict(params).items()}
+    return json.dumps([kind, rounded], sort_keys=True)
+
+
+def mirror_permutation(spec: LibrarySpec, where: str = "library") -> list[int]:
+    """``perm[i]``: the index of behavior ``i``'s mirror image in the library, so a scene mirrored
+    through a vertical x-z plane has ``labels[perm]``; a one-line ConfigError names the first
+    behavior whose mirror image is not in the library (or whose kind knows none)."""
+    behaviors = build_library(spec, where)
+    index = {_params_key(b.kind, b.params): i for i, b in enumerate(behaviors)}
+    perm = []
+    for b in behaviors:
+        image = b.mirrored()
+        j = None if image is None else index.get(_params_key(b.kind, image))
+        if j is None:
+            why = f"its kind {b.kind!r} has none" if image is None else "it is not in the library"
+            raise ConfigError(f"{where}: behavior {b.name!r} has no mirror image ({why})")
+        perm.append(j)
+    return perm

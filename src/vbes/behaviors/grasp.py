@@ -16,6 +16,7 @@ label the states of another policy (the DAgger teacher of the imitation baseline
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -86,6 +87,14 @@ class GraspController(Behavior):
     Params = GraspParams
     task = "grasp"
     params: GraspParams
+
+    def mirrored(self) -> GraspParams:
+        """Through the x-z plane: right and left sides swap, a top grasp's yaw turns to -yaw (the
+        fingers are symmetric, so mod 180 deg); far side grasps stay."""
+        p = self.params
+        if p.approach == "top":
+            return dataclasses.replace(p, yaw_deg=(180.0 - p.yaw_deg) % 180.0)
+        return dataclasses.replace(p, approach={"right": "left", "left": "right"}.get(p.approach, p.approach))
 
     def reset(self, state: AbstractState, control: ControlConfig) -> None:
         p = self.params

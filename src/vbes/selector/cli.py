@@ -37,6 +37,7 @@ def _train_config(args: argparse.Namespace):
         "lr_schedule": args.lr_schedule,
         "ema_decay": args.ema_decay,
         "crop_jitter": args.crop_jitter,
+        "mirror": args.mirror,
         "val_every": args.val_every,
         "seed": args.seed,
         "device": args.device,
@@ -279,6 +280,13 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         default=None,
         help="std in metres of noise on each training crop centre, so the keys tolerate detected boxes "
         "(default: the preset's)",
+    )
+    tr.add_argument(
+        "--mirror",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="mirror half the training scenes through the table's x-z plane, labels of the mirrored "
+        "behaviors (libraries whose behaviors have mirror images; default: the preset's)",
     )
     tr.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
     tr.add_argument("--device", default=None, help="cpu or cuda[:N] (default: the preset's; paper: cuda)")

@@ -114,6 +114,10 @@ class TrainConfig:
     """Std (metres) of Gaussian noise added per axis to each training sample's crop centre
     (the detector still learns the true box): keys that tolerate the detector's centre
     errors (median ~1 cm on held-out objects); 0: crops at the true centres (the paper)."""
+    mirror: bool = False
+    """Mirror each training scene through the vertical x-z plane of the table centre with
+    probability 1/2 (views, box, and the labels of each behavior's mirror image): twice the
+    objects and poses, for libraries whose behaviors all have mirror images (grasp-30)."""
     steps: int = 3000
     time_limit_min: float | None = None
     """Stop (checkpointed, resumable) once training has run this long."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
@@ -21,6 +21,9 @@ from torch import Tensor
 
 from vbes import geometry
 from vbes.config import ConfigError
+
+if TYPE_CHECKING:
+    from vbes.behaviors.base import LibrarySpec
 
 ARRAY_KEYS = ("rgb", "depth", "intrinsics", "world_T_cam", "box_center", "box_half_extents", "labels", "label_mask")
 
@@ -42,6 +45,8 @@ class DataSplits:
     behaviors: list[str]
     library: str
     """Name of the library spec the labels were collected with."""
+    spec: LibrarySpec | None = None
+    """That library spec itself, where known (mirroring scenes needs its behaviors' mirror images)."""
 
 
 @dataclass
@@ -290,7 +295,7 @@ def _open_store(path: Path, views: int, val_fraction: float, seed: int) -> DataS
         # a dataset of its own: training's set_epoch must not redraw the validation views
         held_out = SceneDataset(path, split="train", views=count, seed=seed + 1)
         train, val = Subset(train, kept), Subset(held_out, held)
-    return DataSplits(train, val, list(probe.behaviors), probe.library.name)
+    return DataSplits(train, val, list(probe.behaviors), probe.library.name, probe.library)
 
 
 def _open_two_stores(train_path: Path, val_path: Path, views: int, seed: int) -> DataSplits:
@@ -310,7 +315,24 @@ def _open_two_stores(train_path: Path, val_path: Path, views: int, seed: int) ->
     count = min(views, int(train.header["views"]), int(val.header["views"]))
     train = SceneDataset(train_path, views=count, seed=seed)
     val = SceneDataset(val_path, views=count, seed=seed + 1)
-    return DataSplits(train, val, list(train.behaviors), train.library.name)
+    return DataSplits(train, val, list(train.behaviors), train.library.name, train.library)
+
+
+def mirror_item(item: dict[str, Any], y0: float, perm: Sequence[int]) -> dict[str, Any]:
+    """The scene item mirrored through the vertical plane ``y = y0``: its views exactly
+    (:func:`vbes.geometry.mirror_views_y`), its box, and as labels those of each behavior's
+    mirror image (``perm`` from :func:`vbes.behaviors.base.mirror_permutation`): the mirrored
+    scene is a new, equally real scene of a mirrored object."""
+    rgb, depth, K, world_T_cam = geometry.mirror_views_y(
+        item["rgb"], item["depth"], item["intrinsics"], item["world_T_cam"], y0
+    )
+    center = np.array(item["box_center"], copy=True)
+    center[1] = 2.0 * y0 - center[1]
+    out = {**item, "rgb": rgb, "depth": depth, "intrinsics": K, "world_T_cam": world_T_cam, "box_center": center}
+    for key in ("labels", "label_mask"):
+        if key in item:
+            out[key] = np.asarray(item[key])[np.asarray(perm)]
+    return out
 
 
 def set_epoch(source: SceneSource, epoch: int) -> None:

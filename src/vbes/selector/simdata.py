@@ -154,4 +154,4 @@ def sim_splits(config: SimSceneConfig, progress: bool = False) -> DataSplits:
         mask[rng.integers(len(names))] = 1.0
         it["label_mask"] = mask
         del it["options"], it["seed"]
-    return DataSplits(SimScenes(train), SimScenes(val), names, spec.name)
+    return DataSplits(SimScenes(train), SimScenes(val), names, spec.name, spec)

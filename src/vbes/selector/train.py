@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
+from vbes.behaviors.base import mirror_permutation
 from vbes.config import ConfigError, to_dict
 from vbes.files import atomic_write_bytes
 from vbes.selector.checkpoint import (
@@ -34,7 +35,7 @@ from vbes.selector.checkpoint import (
     save_checkpoint,
 )
 from vbes.selector.config import TrainConfig
-from vbes.selector.data import DataSplits, collate, set_epoch, to_batch
+from vbes.selector.data import DataSplits, collate, mirror_item, set_epoch, to_batch
 from vbes.selector.model import SelectorNet, losses
 from vbes.selector.validate import headline, validate
 
@@ -83,6 +84,11 @@ class _Run:
             if added:
                 print(f"new keys for {len(added)} behaviors: {', '.join(added)}")
         self.net.to(self.device)
+        self.mirror = None
+        if config.mirror:
+            if data.spec is None:
+                raise ConfigError(f"mirror: no library spec with the data of {data.library!r} to mirror behaviors by")
+            self.mirror = mirror_permutation(data.spec, f"mirror: library {data.library!r}")
         self.ema = None
         if config.ema_decay is not None:
             self.ema = AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))
@@ -114,7 +120,12 @@ class _Run:
         rng = np.random.default_rng([config.seed, self.step])
         set_epoch(train, self.step * config.batch_size // len(train))
         index = rng.choice(len(train), config.batch_size, replace=len(train) < config.batch_size)
-        items = collate([train[int(i)] for i in index])
+        scenes = [train[int(i)] for i in index]
+        if self.mirror is not None:
+            y0 = float(config.model.table_top_center[1])
+            flips = rng.random(len(scenes)) < 0.5
+            scenes = [mirror_item(s, y0, self.mirror) if f else s for s, f in zip(scenes, flips, strict=True)]
+        items = collate(scenes)
         batch = to_batch(items, config.input_views, config.target_views, rng, others=config.view_consistency)
         batch = batch.to(self.device)
         at = None
