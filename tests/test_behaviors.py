@@ -319,3 +319,48 @@ def test_grasp_mirror_images_pair_sides_and_yaws_and_other_kinds_have_none():
         mirror_permutation(LibrarySpec("half", "grasp", spec.behaviors[:2]))
     with pytest.raises(ConfigError, match="kind 'push-scripted' has none"):
         mirror_permutation(library_spec("push-scripted"))
+
+
+def test_a_mirrored_object_settles_as_the_mirror_image_and_the_check_counts_agreement(tmp_path, capsys):
+    import trimesh
+
+    from vbes.behaviors.mirror import mirrored_rotation
+    from vbes.objects.catalogue import procedural_object
+
+    mug = procedural_object("mug", 1)  # a handle on one side: not its own mirror image
+    image = mug.mirrored()
+    com, inertia = mug.mass_properties()
+    com_m, inertia_m = image.mass_properties()
+    flip = np.diag([1.0, -1.0, 1.0])
+    np.testing.assert_allclose(com_m, com * [1, -1, 1], atol=1e-9)
+    np.testing.assert_allclose(inertia_m, flip @ inertia @ flip, atol=1e-12)
+    volume = trimesh.Trimesh(image.vertices, image.faces, process=False).volume
+    assert volume == pytest.approx(trimesh.Trimesh(mug.vertices, mug.faces, process=False).volume) and volume > 0
+    tilt = geometry.rot_z(0.7) @ geometry.rot_x(math.pi / 2)
+    np.testing.assert_allclose(mirrored_rotation(tilt), geometry.rot_z(-0.7) @ geometry.rot_x(-math.pi / 2), atol=1e-12)
+    # settled in the simulator: the mirrored object rests at the mirror image of the original's box
+    env = gym.make(ENV_IDS["grasp"])
+    raw = env.unwrapped
+    y0 = float(raw.config.scene.table_top_center[1])
+    boxes = []
+    for obj, yaw, y in ((mug, 0.9, y0 + 0.04), (image, -0.9, y0 - 0.04)):
+        env.reset(seed=5, options={"object": obj, "object_yaw": yaw, "object_xy": [0.02, y]})
+        s = raw.abstract_state()
+        boxes.append((s.box_center, s.box_half_extents))
+    env.close()
+    (c, h), (c_m, h_m) = boxes
+    np.testing.assert_allclose(c_m, [c[0], 2 * y0 - c[1], c[2]], atol=2e-3)
+    np.testing.assert_allclose(h_m, h, atol=2e-3)
+    # the check on a pair of mirror-image behaviors: 3 runs x 2 behaviors x 2 configurations
+    spec = LibrarySpec(
+        "pair", "grasp", [b for b in grasp_library_spec().behaviors if b.name.startswith("top-y030-d10")]
+    )
+    spec.behaviors.append(next(b for b in grasp_library_spec().behaviors if b.name == "top-y150-d10"))
+    path = tmp_path / "pair.json"
+    spec.save(path)
+    argv = ["library", "mirror-check", str(path), "--catalogue", "grasp-tiny", "--configurations", "2"]
+    assert main([*argv, "--workers", "1", "--json", str(tmp_path / "m.json")]) == 0
+    summary = json.loads((tmp_path / "m.json").read_text())
+    assert summary["episodes"] == 12 and summary["agreement"]["mirror_image_moved"]["n"] == 4
+    assert "agreement with the original, rerun" in capsys.readouterr().out
+    assert main([*argv[:-2], "--configurations", "0"]) == 2

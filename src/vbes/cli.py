@@ -7,6 +7,7 @@ exit with status 2; nothing is left half-written.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -180,6 +181,28 @@ def _cmd_library_evaluate(args: argparse.Namespace) -> int:
     paths = write_results(result, out, f"{spec.name} on {args.catalogue} ({args.split}, {args.seeds} seed(s))")
     print(format_summary(result.summary()))
     print(f"results: {paths['csv']}, {paths['summary']}, {paths['heatmap']}")
+    return 0
+
+
+def _cmd_library_mirror_check(args: argparse.Namespace) -> int:
+    from vbes.behaviors.evaluate import library_spec
+    from vbes.behaviors.mirror import check_mirror
+    from vbes.evaluation.stats import Rate
+    from vbes.files import atomic_write_bytes
+
+    spec = library_spec(args.library)
+    summary = check_mirror(spec, args.catalogue, args.split, args.configurations, args.workers).summary()
+    print(
+        f"{spec.name} on {args.catalogue} ({args.split}): {summary['configurations']} configurations, "
+        f"{summary['episodes']} episodes in {summary['seconds']} s"
+    )
+    for name, rate in summary["success"].items():
+        print(f"  success, {name}: {Rate(rate['successes'], rate['n'])}")
+    for name, rate in summary["agreement"].items():
+        print(f"  agreement with the original, {name}: {Rate(rate['successes'], rate['n'])}")
+    if args.json:
+        atomic_write_bytes(Path(args.json), json.dumps(summary, indent=1).encode())
+        print(f"figures: {args.json}")
     return 0
 
 
@@ -463,6 +486,22 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", default="runs/library", help="output folder (default: runs/library)")
     ev.set_defaults(func=_cmd_library_evaluate)
 
+    mc = lib_sub.add_parser(
+        "mirror-check",
+        help="does the library act mirror-symmetrically? (the selector's --mirror relies on it)",
+        description="On each configuration run every behavior on the object, every behavior on its "
+        "mirror image (mirrored mesh, pose and position through the table's x-z plane), and every "
+        "behavior on the object again with another seed; print how often the original outcome agrees "
+        "with the mirror image's behavior on the mirrored object, against the rerun (the labels' own "
+        "noise) and the unpermuted behaviors, with 95%% intervals.",
+    )
+    mc.add_argument("library", help="built-in library (grasp-30) or JSON spec")
+    mc.add_argument("--catalogue", default="grasp-small", help="object catalogue preset or JSON (default: grasp-small)")
+    mc.add_argument("--split", choices=["train", "test"], default="train", help="configurations to use")
+    mc.add_argument("--configurations", type=int, default=20, help="first N configurations (default: 20)")
+    mc.add_argument("--workers", type=int, default=2, help="processes (default: 2)")
+    mc.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    mc.set_defaults(func=_cmd_library_mirror_check)
     tp = lib_sub.add_parser(
         "train-push",
         help="train (or resume) a goal-conditioned push policy with SB3 + HER",

@@ -58,6 +58,19 @@ class ObjectModel:
             hull_vertices=self.hull_vertices * scale,
         )
 
+    def mirrored(self) -> ObjectModel:
+        """The mirror image through the object frame's x-z plane (``y -> -y``, faces turned so
+        normals still point out): another, equally valid object of the same category."""
+        flip = np.array([1.0, -1.0, 1.0])
+        return dataclasses.replace(
+            self,
+            name=f"{self.name}~mirror",
+            vertices=self.vertices * flip,
+            faces=self.faces[:, ::-1].copy(),
+            collision=tuple((v * flip, np.asarray(f)[:, ::-1].copy()) for v, f in self.collision),
+            hull_vertices=self.hull_vertices * flip,
+        )
+
     def mass_properties(self) -> tuple[np.ndarray, np.ndarray]:
         """Centre of mass (3) and inertia tensor (3 x 3) about it, at this object's mass.
 
