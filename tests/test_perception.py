@@ -10,6 +10,7 @@ import torch
 from vbes import geometry
 from vbes.perception import geometry as tg
 from vbes.perception.detector import (
+    Boxes,
     DetectorConfig,
     box_from_depth,
     box_iou,
@@ -17,6 +18,7 @@ from vbes.perception.detector import (
     detector_loss,
     detector_targets,
     nms,
+    refine_with_depth,
 )
 from vbes.perception.grnn import GRNN, GRNNConfig
 from vbes.perception.heads import balanced_bce
@@ -327,6 +329,21 @@ def test_classical_box_from_depth_recovers_a_box_on_the_table():
     assert iou > 0.8
     empty = box_from_depth(t(np.full_like(depth, 50.0)), t(K), t(pose), GRID, TABLE_Z)
     assert empty is None
+    # refining detections: a box 1.5 cm off and too small (grown, it still covers the object) snaps
+    # onto the points; the stray cluster
+    # is outside every grown box but its own; a box over empty table stays as it was
+    guesses = Boxes(
+        np.array([true_c[0] + [0.015, -0.015, 0.01], [0.1, -0.12, TABLE_Z + 0.015], [-0.2, 0.2, TABLE_Z + 0.05]]),
+        np.array([true_h[0] * 0.8, [0.01, 0.01, 0.01], [0.02, 0.02, 0.02]]),
+        np.array([0.9, 0.5, 0.2]),
+    )
+    refined = refine_with_depth(guesses, t(depth), t(K), t(pose), TABLE_Z)
+    iou = box_iou(t(refined.center), t(refined.half_extents), t(true_c), t(true_h))[:, 0]
+    before = box_iou(t(guesses.center[:1]), t(guesses.half_extents[:1]), t(true_c), t(true_h))[0, 0]
+    assert float(iou[0]) > 0.8 > float(before) and float(iou[1]) == 0.0
+    np.testing.assert_allclose(refined.center[0], found.center[0], atol=1e-6)
+    np.testing.assert_array_equal(refined.center[2], guesses.center[2])
+    np.testing.assert_array_equal(refined.score, guesses.score)
 
 
 @pytest.mark.parametrize("batch", [1, 2])

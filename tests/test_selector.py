@@ -11,11 +11,11 @@ import pytest
 import torch
 
 from vbes.config import ConfigError
-from vbes.perception.detector import box_iou
+from vbes.perception.detector import box_iou, refine_with_depth
 from vbes.selector.checkpoint import init_from, load_checkpoint, load_net, save_checkpoint
 from vbes.selector.cli import add_bench, add_commands
 from vbes.selector.config import preset
-from vbes.selector.data import DataSplits, ViewBatch, collate, split_by_object, to_batch
+from vbes.selector.data import DataSplits, ViewBatch, collate, split_by_object, to_batch, view_batch
 from vbes.selector.inference import Selector
 from vbes.selector.metrics import average_precision, roc_auc, selection
 from vbes.selector.model import SelectorNet, afford_loss, losses
@@ -402,6 +402,15 @@ def test_predict_ranks_every_behavior_from_any_box_source(scenes):
         torch.as_tensor(item["box_half_extents"][None]),
     )
     assert float(iou) > 0.5
+    # the untrained detector's boxes, tightened by the points inside them (grown 3 cm)
+    refined = selector.predict(views_of(item), box_source="detector+depth")
+    assert refined.box_source == "detector+depth" and len(refined.detections.center) == len(detected.detections.center)
+    views = view_batch(*(torch.as_tensor(np.asarray(item[k][:3])[None]) for k in VIEW_KEYS))
+    table_z = float(config.model.table_top_center[2])
+    direct = refine_with_depth(detected.detections, views.depth[0], views.K[0], views.world_T_cam[0], table_z)
+    for a, b in ((refined.detections.center, direct.center), (refined.box_half_extents, direct.half_extents[0])):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    np.testing.assert_array_equal(refined.detections.score, detected.detections.score)
 
 
 def test_roc_auc_and_selection_against_brute_force():

@@ -168,3 +168,19 @@ def box_from_depth(
     bmin, bmax = pts.min(0), pts.max(0)
     bmin[2] = table_z  # it rests on the table; its points below the margin went with the table's
     return Boxes(((bmin + bmax) / 2)[None], ((bmax - bmin) / 2)[None], np.ones(1))
+
+
+def refine_with_depth(
+    boxes: Boxes, depth: Tensor, K: Tensor, world_T_cam: Tensor, table_z: float, grow: float = 0.03
+) -> Boxes:
+    """The detector's boxes tightened by the depth points: each box is replaced by the classical
+    box from depth (:func:`box_from_depth`) searched only inside it grown by ``grow`` metres per
+    side, so the learned detector says where the object is and the points say its extent; a box
+    with no point inside stays as it was. Scores are kept."""
+    centers, halves = boxes.center.copy(), boxes.half_extents.copy()
+    for i, (c, h) in enumerate(zip(boxes.center, boxes.half_extents, strict=True)):
+        lo, hi = tuple(float(v) for v in c - h - grow), tuple(float(v) for v in c + h + grow)
+        found = box_from_depth(depth, K, world_T_cam, VoxelGrid(lo, hi, (1, 1, 1)), table_z)
+        if found is not None:
+            centers[i], halves[i] = found.center[0], found.half_extents[0]
+    return Boxes(centers, halves, boxes.score.copy())

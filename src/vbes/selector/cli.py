@@ -117,7 +117,7 @@ def _cmd_selector_predict(args: argparse.Namespace) -> int:
         if "box_center" not in item:
             raise ConfigError("--box gt: the scene has no box_center / box_half_extents")
         box = (item["box_center"], item["box_half_extents"])
-    source = "depth" if args.box == "depth" else "detector"
+    source = "detector" if args.box == "gt" else args.box
     pred = selector.predict(item, box=box, box_source=source)
     again = selector.predict(item, box=box, box_source=source)  # warm: the latency a loop sees
     c, h = (np.round(a.astype(float), 3).tolist() for a in (pred.box_center, pred.box_half_extents))
@@ -142,11 +142,13 @@ VALIDATE_FIGURES = (
     ("random", "random behavior"),
     ("selection_over_oracle", "selection / oracle"),
     ("selection_detected", "selection, detected box"),
+    ("selection_refined", "selection, detected box refined by the depth points"),
     ("selection_depth_box", "selection, box from depth"),
     ("view_invariance", "view invariance (same top behavior from 3 other views)"),
     ("view_invariance_outcome", "same stored outcome from 3 other views"),
     ("detector_iou", "detector mean 3D IoU"),
     ("detector_ap25", "detector AP@0.25"),
+    ("refined_iou", "detected box refined by the depth points, mean 3D IoU"),
     ("depth_box_iou", "box from depth mean 3D IoU"),
     ("occupancy_iou", "occupancy IoU"),
     ("occupancy_iou_above_table", "occupancy IoU above the table"),
@@ -321,7 +323,13 @@ def add_commands(sub: Any) -> Any:
         "depth, or the ground truth) and print the behaviors ranked by predicted success.",
     )
     _scene_options(pr)
-    pr.add_argument("--box", choices=["detector", "depth", "gt"], default="detector", help="where the box comes from")
+    pr.add_argument(
+        "--box",
+        choices=["detector", "detector+depth", "depth", "gt"],
+        default="detector",
+        help="where the box comes from: the learned detector, it tightened by the depth points, the "
+        "classical box from depth, or the scene's true box (default: detector)",
+    )
     pr.add_argument("--library", default=None, help="with --views: refuse a checkpoint of another library")
     pr.add_argument("--top", type=int, default=10, help="behaviors to print (default: 10)")
     pr.add_argument("--num-views", type=int, default=3, help="views of the scene to use (default: 3)")

@@ -18,13 +18,13 @@ import numpy as np
 import torch
 
 from vbes.config import ConfigError
-from vbes.perception.detector import Boxes, box_from_depth, decode
+from vbes.perception.detector import Boxes, box_from_depth, decode, refine_with_depth
 from vbes.selector.checkpoint import load_net
 from vbes.selector.config import TrainConfig
 from vbes.selector.data import check_views, view_batch, views_from_list
 from vbes.selector.model import SelectorNet
 
-BoxSource = Literal["detector", "depth"]
+BoxSource = Literal["detector", "detector+depth", "depth"]
 
 
 @dataclass
@@ -83,8 +83,9 @@ class Selector:
     ) -> Prediction:
         """Rank the behaviors for the object in ``views`` (a list of :class:`vbes.sim.View`, or a
         mapping with the item arrays rgb, depth, intrinsics, world_T_cam). Without ``box``
-        (centre, half-extents) the object is found by the learned detector or, with
-        ``box_source="depth"``, by the classical box from depth (the detector if that finds none).
+        (centre, half-extents) the object is found by the learned detector; with
+        ``box_source="detector+depth"`` its boxes are then tightened by the depth points inside
+        them; with ``"depth"`` it is the classical box from depth (the detector if that finds none).
         A 2D-feature network has no detector: it always takes the box from depth."""
         start = time.perf_counter()
         arrays = views_from_list(views) if not isinstance(views, Mapping) else views
@@ -108,7 +109,10 @@ class Selector:
                 source = "depth"
             if found is None and self.net.has_3d:
                 detections = decode(self.net.detector(scene.features), scene.grid, self.net.config.detector)[0]
-                found, source = detections, "detector"
+                if box_source == "detector+depth":
+                    v = (batch.depth[0], batch.K[0], batch.world_T_cam[0])
+                    detections = refine_with_depth(detections, *v, self._table_z)
+                found, source = detections, "detector" if box_source != "detector+depth" else box_source
             if found is None:  # nothing above the table: score the table centre
                 center, half, source = np.asarray(self.net.config.table_top_center), np.zeros(3), "table"
             else:

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from vbes.perception.detector import Boxes, box_from_depth, box_iou, decode
+from vbes.perception.detector import Boxes, box_from_depth, box_iou, decode, refine_with_depth
 from vbes.perception.grnn import SceneFeatures
 from vbes.perception.heads import occupancy_iou
 from vbes.selector.config import TrainConfig
@@ -49,30 +49,38 @@ def _iou_with(found: Boxes, center: Tensor, half: Tensor) -> Tensor:
     return box_iou(torch.as_tensor(found.center), torch.as_tensor(found.half_extents), center[None], half[None])[:, 0]
 
 
-def _boxes(net: SelectorNet, out: Any, batch: SceneBatch, sums: dict, detections: dict) -> tuple[Tensor | None, Tensor]:
-    """IoU figures of the detector's best box (None without a detector) and of the classical
-    box from the input views; their centres ``[B, 3]`` (the true centre where depth finds nothing)."""
+def _boxes(net: SelectorNet, out: Any, batch: SceneBatch, sums: dict, detections: dict) -> dict[str, Tensor]:
+    """IoU figures of the detector's best box (none without a detector), of it refined by the
+    depth points, and of the classical box from the input views; their centres ``[B, 3]`` by
+    source (the true centre where depth finds nothing)."""
     inp = batch.inputs
     boxes = decode(out.detector, out.scene.grid, net.config.detector) if out.detector is not None else None
-    depth_center = []
+    centers: dict[str, list[np.ndarray]] = defaultdict(list)
     for b in range(len(batch.box_center)):
         center, half = batch.box_center[b], batch.box_half_extents[b]
+        views = (inp.depth[b], inp.K[b], inp.world_T_cam[b])
         if boxes is not None:
             iou = _iou_with(boxes[b], center, half)
             sums["detector_iou"].append(float(iou[0]))
             hit = (iou >= DETECTION_IOU).cpu().numpy()
             detections["hits"] += list(hit & (np.cumsum(hit) == 1))
             detections["scores"] += list(boxes[b].score)
-        classic = box_from_depth(inp.depth[b], inp.K[b], inp.world_T_cam[b], net.memory, _table_z(net))
+            best = Boxes(boxes[b].center[:1], boxes[b].half_extents[:1], boxes[b].score[:1])
+            refined = refine_with_depth(best, *views, _table_z(net))
+            sums["refined_iou"].append(float(_iou_with(refined, center, half)[0]))
+            centers["detected"].append(boxes[b].center[0])
+            centers["refined"].append(refined.center[0])
+        classic = box_from_depth(*views, net.memory, _table_z(net))
         sums["depth_box_iou"].append(0.0 if classic is None else float(_iou_with(classic, center, half)[0]))
-        depth_center.append(center.cpu().numpy() if classic is None else classic.center[0])
-    as_tensor = lambda a: torch.as_tensor(np.stack(a), dtype=torch.float32, device=inp.depth.device)  # noqa: E731
-    return (None if boxes is None else as_tensor([b.center[0] for b in boxes])), as_tensor(depth_center)
+        centers["depth_box"].append(center.cpu().numpy() if classic is None else classic.center[0])
+    device = inp.depth.device
+    return {k: torch.as_tensor(np.stack(v), dtype=torch.float32, device=device) for k, v in centers.items()}
 
 
 @torch.no_grad()
 def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: int | None = None) -> dict[str, Any]:
-    """Loss terms, ROC-AUC, selection success (GT, detected and depth boxes) against oracle /
+    """Loss terms, ROC-AUC, selection success (GT, detected, detected + depth-refined and depth
+    boxes) against oracle /
     best single / random, detector IoU and AP@0.25, occupancy IoU, view L2, view invariance
     (the same top behavior from a disjoint set of views; and the same stored outcome of it)."""
     was_training = net.training
@@ -98,12 +106,10 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
         if out.view is not None:
             sums["view_l2"] += ((out.view - out.view_target) ** 2).flatten(1).mean(1).tolist()
         gt_c = batch.box_center
-        det_center, depth_center = _boxes(net, out, batch, sums, detections)
         scene = out.scene
         probs["gt"].append(torch.sigmoid(out.logits).cpu().numpy())
-        if det_center is not None:
-            probs["detected"].append(torch.sigmoid(net.score(scene, det_center)).cpu().numpy())
-        probs["depth_box"].append(torch.sigmoid(net.score(scene, depth_center)).cpu().numpy())
+        for source, at in _boxes(net, out, batch, sums, detections).items():
+            probs[source].append(torch.sigmoid(net.score(scene, at)).cpu().numpy())
         other = _other_views(collated, batch, config.input_views, rng)
         if other is not None:
             again = net.score(net.encode(other), gt_c)
@@ -131,7 +137,7 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
         sel = selection(p, y, m, net.behaviors)
         result["selection_scenes"] = sel.pop("scenes")
         result.update(sel)
-        for source in ("detected", "depth_box"):
+        for source in ("detected", "refined", "depth_box"):
             if not probs[source]:
                 continue
             alt = selection(np.concatenate(probs[source]), y, m, net.behaviors)
