@@ -208,14 +208,21 @@ def test_a_mirrored_scene_lifts_to_the_flipped_grid_with_the_mirror_images_label
     a, b = occupied(item).flip(-2), occupied(mirrored)
     assert a.sum() > 20 and (a == b).float().mean() > 0.995
     # training mirrors half its scenes; a library with a behavior lacking its mirror image is refused
-    runs = {m: tmp_path / f"mirror{m}" for m in (False, True)}
+    runs = {m: tmp_path / f"mirror-{m}" for m in ("off", "on")}
     for m, out_dir in runs.items():
         train_selector(tiny(steps=2, val_every=2, checkpoint_every=2, mirror=m), scenes, out_dir, progress=False)
     keys = [load_checkpoint(p / "checkpoint.pt")["model"]["keys.keys"] for p in runs.values()]
     assert not torch.allclose(keys[0], keys[1])
     lopsided = replace(scenes.spec, behaviors=[b for b in scenes.spec.behaviors if b.name != "left-e45-d10"])
     with pytest.raises(ConfigError, match="'right-e45-d10' has no mirror image"):
-        train_selector(tiny(steps=1, mirror=True), replace(scenes, spec=lopsided), tmp_path / "bad", progress=False)
+        train_selector(tiny(steps=1, mirror="on"), replace(scenes, spec=lopsided), tmp_path / "bad", progress=False)
+    # auto: mirrors the grasp library as on does, and trains unmirrored where a library has none
+    auto = tmp_path / "mirror-auto"
+    train_selector(tiny(steps=2, val_every=2, checkpoint_every=2, mirror="auto"), scenes, auto, progress=False)
+    torch.testing.assert_close(load_checkpoint(auto / "checkpoint.pt")["model"]["keys.keys"], keys[1])
+    train_selector(tiny(steps=1, mirror="auto"), replace(scenes, spec=lopsided), tmp_path / "auto-off", progress=False)
+    with pytest.raises(ConfigError, match="mirror: expected off, on or auto"):
+        tiny(mirror="yes").validate()
 
 
 def _first_views(item, n):

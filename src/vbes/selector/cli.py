@@ -285,10 +285,11 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
     )
     tr.add_argument(
         "--mirror",
-        action=argparse.BooleanOptionalAction,
+        choices=["off", "on", "auto"],
         default=None,
-        help="mirror half the training scenes through the table's x-z plane, labels of the mirrored "
-        "behaviors (libraries whose behaviors have mirror images; default: the preset's)",
+        help="on: mirror half the training scenes through the table's x-z plane, with the labels of "
+        "each behavior's mirror image (refused where the library has none); auto: on where it has "
+        "them (default: the preset's; small: auto)",
     )
     tr.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
     tr.add_argument("--device", default=None, help="cpu or cuda[:N] (default: the preset's; paper: cuda)")

@@ -3,7 +3,9 @@
 * ``tiny``: seconds on one core; for the tests.
 * ``small``: the CPU default: a 32 x 32 x 16 memory of 2 cm cells over 0.64 x 0.64 x 0.32 m
   (features at full resolution), 3 input views, 8^3 x 16 crops, the view-consistency loss
-  (a second input set per scene: AUC and selection up on held-out objects, BENCHMARKS);
+  (a second input set per scene: AUC and selection up on held-out objects, BENCHMARKS), and
+  half the training scenes mirrored (selection 0.821 -> 0.893 on the validation objects,
+  0.817 -> 0.883 on the test objects; BENCHMARKS);
   ~7 training samples/s on 2 cores, so the best validation of 6000 steps of batch 2 comes
   within the 30-minute limit.
 * ``paper``: the authors' numbers (SPEC section 4): 64^3 memory over 1 m, a 32^3 feature grid,
@@ -114,10 +116,11 @@ class TrainConfig:
     """Std (metres) of Gaussian noise added per axis to each training sample's crop centre
     (the detector still learns the true box): keys that tolerate the detector's centre
     errors (median ~1 cm on held-out objects); 0: crops at the true centres (the paper)."""
-    mirror: bool = False
-    """Mirror each training scene through the vertical x-z plane of the table centre with
-    probability 1/2 (views, box, and the labels of each behavior's mirror image): twice the
-    objects and poses, for libraries whose behaviors all have mirror images (grasp-30)."""
+    mirror: Literal["off", "on", "auto"] = "off"
+    """on: mirror each training scene through the vertical x-z plane of the table centre with
+    probability 1/2 (views, box, and the labels of each behavior's mirror image; twice the
+    objects and poses), refused for a library whose behaviors lack mirror images; auto: on
+    where the library has them (grasp-30), off where not (the push libraries)."""
     steps: int = 3000
     time_limit_min: float | None = None
     """Stop (checkpointed, resumable) once training has run this long."""
@@ -151,6 +154,7 @@ class TrainConfig:
         require(self.lr_schedule in ("constant", "cosine"), "lr_schedule", "constant or cosine", self.lr_schedule)
         ema = self.ema_decay
         require(ema is None or 0 < ema < 1, "ema_decay", "a decay in (0, 1)", ema)
+        require(self.mirror in ("off", "on", "auto"), "mirror", "off, on or auto", self.mirror)
         require(self.crop_jitter >= 0, "crop_jitter", "a std >= 0 (metres)", self.crop_jitter)
         require(self.steps >= 1, "steps", "an integer >= 1", self.steps)
         for name in ("val_every", "checkpoint_every", "log_every"):
@@ -227,6 +231,7 @@ def small() -> TrainConfig:
         model,
         LossConfig(consistency=1.0),
         input_views=3,
+        mirror="auto",
         target_views=8,
         steps=6000,
         time_limit_min=30.0,

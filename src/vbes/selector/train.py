@@ -52,6 +52,20 @@ def _check_data(config: TrainConfig, data: DataSplits) -> None:
         raise ConfigError(f"data: scenes have {len(item['labels'])} labels for {len(data.behaviors)} behaviors")
 
 
+def _mirror(config: TrainConfig, data: DataSplits) -> list[int] | None:
+    """The label permutation of mirrored scenes, or None where training does not mirror."""
+    if config.mirror == "off":
+        return None
+    try:
+        if data.spec is None:
+            raise ConfigError(f"mirror: no library spec with the data of {data.library!r} to mirror behaviors by")
+        return mirror_permutation(data.spec, f"mirror: library {data.library!r}")
+    except ConfigError:
+        if config.mirror == "auto":
+            return None
+        raise
+
+
 def learning_rate(config: TrainConfig, step: int) -> float:
     """The learning rate of step ``step`` (0-based): constant, or a cosine from ``lr`` to 0 at ``steps``."""
     if config.lr_schedule == "constant":
@@ -84,11 +98,7 @@ class _Run:
             if added:
                 print(f"new keys for {len(added)} behaviors: {', '.join(added)}")
         self.net.to(self.device)
-        self.mirror = None
-        if config.mirror:
-            if data.spec is None:
-                raise ConfigError(f"mirror: no library spec with the data of {data.library!r} to mirror behaviors by")
-            self.mirror = mirror_permutation(data.spec, f"mirror: library {data.library!r}")
+        self.mirror = _mirror(config, data)
         self.ema = None
         if config.ema_decay is not None:
             self.ema = AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))
