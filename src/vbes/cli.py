@@ -493,7 +493,7 @@ def build_parser() -> argparse.ArgumentParser:
         "mirror image (mirrored mesh, pose and position through the table's x-z plane), and every "
         "behavior on the object again with another seed; print how often the original outcome agrees "
         "with the mirror image's behavior on the mirrored object, against the rerun (the labels' own "
-        "noise) and the unpermuted behaviors, with 95%% intervals.",
+        "noise) and the unpermuted behaviors, with 95% intervals.",
     )
     mc.add_argument("library", help="built-in library (grasp-30) or JSON spec")
     mc.add_argument("--catalogue", default="grasp-small", help="object catalogue preset or JSON (default: grasp-small)")
