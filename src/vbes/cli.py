@@ -206,6 +206,15 @@ def _cmd_library_mirror_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _library_run_options(parser: argparse.ArgumentParser, library_help: str) -> None:
+    """LIBRARY, --catalogue, --split and --workers of the commands that run a library's episodes."""
+    parser.add_argument("library", help=library_help)
+    catalogue_help = "object catalogue preset or JSON (default: grasp-small)"
+    parser.add_argument("--catalogue", default="grasp-small", help=catalogue_help)
+    parser.add_argument("--split", choices=["train", "test"], default="train", help="configurations to use")
+    parser.add_argument("--workers", type=int, default=2, help="processes (default: 2)")
+
+
 def _cmd_library_show(args: argparse.Namespace) -> int:
     from vbes.behaviors.base import build_library, kinds
     from vbes.behaviors.evaluate import LIBRARIES, library_spec
@@ -477,11 +486,8 @@ def build_parser() -> argparse.ArgumentParser:
         "success.csv, summary.json (rates with 95% intervals, oracle, best single, best per "
         "category) and heatmap.png (behavior x category) under --out.",
     )
-    ev.add_argument("library", help="built-in library (grasp-30, push-scripted) or JSON spec")
-    ev.add_argument("--catalogue", default="grasp-small", help="object catalogue preset or JSON (default: grasp-small)")
-    ev.add_argument("--split", choices=["train", "test"], default="train", help="configurations to use")
+    _library_run_options(ev, "built-in library (grasp-30, push-scripted) or JSON spec")
     ev.add_argument("--seeds", type=int, default=1, help="episodes per configuration and behavior (default: 1)")
-    ev.add_argument("--workers", type=int, default=2, help="processes (default: 2)")
     ev.add_argument("--max-configurations", type=int, default=None, help="use only the first N configurations")
     ev.add_argument("--out", default="runs/library", help="output folder (default: runs/library)")
     ev.set_defaults(func=_cmd_library_evaluate)
@@ -495,11 +501,8 @@ def build_parser() -> argparse.ArgumentParser:
         "with the mirror image's behavior on the mirrored object, against the rerun (the labels' own "
         "noise) and the unpermuted behaviors, with 95% intervals.",
     )
-    mc.add_argument("library", help="built-in library (grasp-30) or JSON spec")
-    mc.add_argument("--catalogue", default="grasp-small", help="object catalogue preset or JSON (default: grasp-small)")
-    mc.add_argument("--split", choices=["train", "test"], default="train", help="configurations to use")
+    _library_run_options(mc, "built-in library (grasp-30) or JSON spec")
     mc.add_argument("--configurations", type=int, default=20, help="first N configurations (default: 20)")
-    mc.add_argument("--workers", type=int, default=2, help="processes (default: 2)")
     mc.add_argument("--json", default=None, help="also write the figures to this JSON file")
     mc.set_defaults(func=_cmd_library_mirror_check)
     tp = lib_sub.add_parser(
