@@ -218,9 +218,12 @@ def test_a_mirrored_scene_lifts_to_the_flipped_grid_with_the_mirror_images_label
         train_selector(tiny(steps=1, mirror="on"), replace(scenes, spec=lopsided), tmp_path / "bad", progress=False)
     # auto: mirrors the grasp library as on does, and trains unmirrored where a library has none
     auto = tmp_path / "mirror-auto"
-    train_selector(tiny(steps=2, val_every=2, checkpoint_every=2, mirror="auto"), scenes, auto, progress=False)
+    two = tiny(steps=2, val_every=2, checkpoint_every=2, mirror="auto")
+    summary = train_selector(two, scenes, auto, progress=False)
     torch.testing.assert_close(load_checkpoint(auto / "checkpoint.pt")["model"]["keys.keys"], keys[1])
-    train_selector(tiny(steps=1, mirror="auto"), replace(scenes, spec=lopsided), tmp_path / "auto-off", progress=False)
+    assert summary["mirrored"]
+    off = train_selector(tiny(steps=1, mirror="auto"), replace(scenes, spec=lopsided), tmp_path / "off", progress=False)
+    assert not off["mirrored"]
     with pytest.raises(ConfigError, match="mirror: expected off, on or auto"):
         tiny(mirror="yes").validate()
 

@@ -241,6 +241,7 @@ def train_selector(
         "parameters": sum(p.numel() for p in run.net.parameters()),
         "trainable": sum(p.numel() for p in run.net.trainable(config.mode)),
         "key_length": config.model.key_length,
+        "mirrored": run.mirror is not None,
         "steps": run.step,
         "stopped_by": stopped,
         "elapsed_s": round(run.elapsed, 1),
