@@ -147,15 +147,21 @@ def box_from_depth(
     top at ``table_z``, clustered on a ``cell``-sized grid (26-connected); the bounds of the
     cluster with most points. ``depth [S, H, W]``, ``K [S, 3, 3]``, ``world_T_cam [S, 4, 4]``;
     None when no point is left."""
+    points, valid = unproject_depth(depth.cpu(), K.cpu(), world_T_cam.cpu())
+    return _cluster_box(points.reshape(-1, 3), valid.reshape(-1), region, table_z, margin, cell)
+
+
+def _cluster_box(
+    points: Tensor, valid: Tensor, region: VoxelGrid, table_z: float, margin: float, cell: float
+) -> Boxes | None:
+    """:func:`box_from_depth` on already unprojected points ``[N, 3]`` (``valid [N]``)."""
     from scipy import ndimage
 
-    points, valid = unproject_depth(depth.cpu(), K.cpu(), world_T_cam.cpu())
-    points = points.reshape(-1, 3)
     lo = (region.lo[0], region.lo[1], max(region.lo[2], table_z + margin))
     counts = tuple(max(1, round((h - l0) / cell)) for l0, h in zip(lo, region.hi, strict=True))
     fine = VoxelGrid(lo, region.hi, (counts[2], counts[1], counts[0]))
     index, inside = fine.linear_index(points)
-    keep = (inside & valid.reshape(-1)).numpy()
+    keep = (inside & valid).numpy()
     if not keep.any():
         return None
     index = index.numpy()[keep]
@@ -174,13 +180,16 @@ def refine_with_depth(
     boxes: Boxes, depth: Tensor, K: Tensor, world_T_cam: Tensor, table_z: float, grow: float = 0.03
 ) -> Boxes:
     """The detector's boxes tightened by the depth points: each box is replaced by the classical
-    box from depth (:func:`box_from_depth`) searched only inside it grown by ``grow`` metres per
-    side, so the learned detector says where the object is and the points say its extent; a box
-    with no point inside stays as it was. Scores are kept."""
+    box from depth (:func:`box_from_depth`, the views unprojected once for all boxes) searched
+    only inside it grown by ``grow`` metres per side, so the learned detector says where the
+    object is and the points say its extent; a box with no point inside stays as it was. Scores
+    are kept."""
+    points, valid = unproject_depth(depth.cpu(), K.cpu(), world_T_cam.cpu())
+    points, valid = points.reshape(-1, 3), valid.reshape(-1)
     centers, halves = boxes.center.copy(), boxes.half_extents.copy()
     for i, (c, h) in enumerate(zip(boxes.center, boxes.half_extents, strict=True)):
         lo, hi = tuple(float(v) for v in c - h - grow), tuple(float(v) for v in c + h + grow)
-        found = box_from_depth(depth, K, world_T_cam, VoxelGrid(lo, hi, (1, 1, 1)), table_z)
+        found = _cluster_box(points, valid, VoxelGrid(lo, hi, (1, 1, 1)), table_z, 0.01, 0.01)
         if found is not None:
             centers[i], halves[i] = found.center[0], found.half_extents[0]
     return Boxes(centers, halves, boxes.score.copy())

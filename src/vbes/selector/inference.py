@@ -109,10 +109,11 @@ class Selector:
                 source = "depth"
             if found is None and self.net.has_3d:
                 detections = decode(self.net.detector(scene.features), scene.grid, self.net.config.detector)[0]
+                source = "detector"
                 if box_source == "detector+depth":
                     v = (batch.depth[0], batch.K[0], batch.world_T_cam[0])
-                    detections = refine_with_depth(detections, *v, self._table_z)
-                found, source = detections, "detector" if box_source != "detector+depth" else box_source
+                    detections, source = refine_with_depth(detections, *v, self._table_z), box_source
+                found = detections
             if found is None:  # nothing above the table: score the table centre
                 center, half, source = np.asarray(self.net.config.table_top_center), np.zeros(3), "table"
             else:
