@@ -461,3 +461,40 @@ def _config_with(library: Path) -> CollectConfig:
         max_configurations=1,
         env=SMALL_RIG,
     )
+
+
+def test_selector_trains_on_several_stores_of_one_library(config, files, tmp_path):
+    """Stores from two collection seeds concatenate; objects are held out across both; the same
+    plan twice, another library or a missing store is refused by name."""
+    from vbes.selector.data import open_data, set_epoch
+
+    small = replace(config, split="train", behaviors_per_scene=1)
+    a, b = tmp_path / "a", tmp_path / "b"
+    collect(small, a, workers=1, progress=False)
+    collect(replace(small, seed=1), b, workers=1, progress=False)
+    one, both = open_data(str(a), views=2), open_data(f"{a},{b}", views=2)
+    sizes = [len(SceneDataset(p, views=None)) for p in (a, b)]
+    assert len(both.train) + len(both.val) == sum(sizes) and len(one.train) + len(one.val) == sizes[0]
+    assert both.behaviors == one.behaviors and both.library == one.library
+
+    def objects(source):
+        return [source[i]["object"] for i in range(len(source))]
+
+    held = set(objects(both.val))
+    assert held == set(objects(one.val)) and not held & set(objects(both.train))
+    assert len(objects(both.val)) > len(objects(one.val))  # the held-out objects' scenes of both stores
+    boxes = {tuple(np.round(both.train[i]["box_center"], 6)) for i in range(len(both.train))}
+    assert len(boxes) == len(both.train)  # no scene twice
+    before = [tuple(both.train[i]["view_ids"]) for i in range(len(both.train))]
+    set_epoch(both.train, 5)
+    after = [tuple(both.train[i]["view_ids"]) for i in range(len(both.train))]
+    n = len(one.train)
+    assert before[:n] != after[:n] and before[n:] != after[n:]  # both stores redraw
+    with pytest.raises(ConfigError, match=r"^--data .*a: the same collection plan as .*a \(the same scenes twice\)$"):
+        open_data(f"{a},{a}", views=2)
+    other = tmp_path / "other"
+    collect(_config_with(files["push2"]), other, workers=1, progress=False)
+    with pytest.raises(ConfigError, match=r"^--data .*other: library 'push-2' \(2 behaviors\) differs from .*a's"):
+        open_data(f"{a},{other}", views=2)
+    with pytest.raises(ConfigError, match=r"^--data .*nowhere: no such scene store"):
+        open_data(f"{a},{tmp_path / 'nowhere'}", views=2)

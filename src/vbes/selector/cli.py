@@ -12,7 +12,10 @@ from typing import Any
 from vbes.config import ConfigError
 
 VIEW_KEYS = ("rgb", "depth", "intrinsics", "world_T_cam")
-DATA_HELP = "scene store written by vbes collect, or sim:CATALOGUE[:SCENES] to render scenes from the simulator"
+DATA_HELP = (
+    "scene store written by vbes collect (several of one library: comma-separated paths, e.g. "
+    "collected on different machines), or sim:CATALOGUE[:SCENES] to render scenes from the simulator"
+)
 
 
 def _threads(args: argparse.Namespace) -> None:

@@ -251,6 +251,32 @@ class Subset:
         return self.source[self.indices[index]]
 
 
+class Concat:
+    """The items of several sources one after another (scene stores of one library, e.g.
+    collected on different machines), with their ``objects`` where every source lists them."""
+
+    def __init__(self, sources: Sequence[Any]):
+        self.sources: list[Any] = list(sources)
+        self.offsets = np.cumsum([0] + [len(s) for s in self.sources])
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        if not 0 <= index < len(self):
+            raise IndexError(f"item {index} of {len(self)}")
+        k = int(np.searchsorted(self.offsets, index, side="right")) - 1
+        return self.sources[k][index - int(self.offsets[k])]
+
+    @property
+    def objects(self) -> list[str]:
+        return [o for s in self.sources for o in s.objects]
+
+    def set_epoch(self, epoch: int) -> None:
+        for s in self.sources:
+            set_epoch(s, epoch)
+
+
 def open_data(
     spec: str,
     views: int,
@@ -261,11 +287,12 @@ def open_data(
 ) -> DataSplits:
     """Training data named on the command line: ``sim:CATALOGUE[:SCENES]`` renders scenes straight
     from the simulator (synthetic labels; for development and tests), anything else is a scene
-    store written by ``vbes collect``, read with ``views`` views drawn per item. ``val_spec``:
-    a second store (e.g. the test split collected with every behavior) to validate on."""
-    if val_spec is not None:
-        return _open_two_stores(Path(spec), Path(val_spec), views, seed)
+    store written by ``vbes collect``, or several of one library separated by commas, read with
+    ``views`` views drawn per item. ``val_spec``: other stores (e.g. the test split collected
+    with every behavior) to validate on."""
     if spec.startswith("sim:"):
+        if val_spec is not None:
+            raise ConfigError("--val-data: validation stores go with scene stores in --data, not sim:")
         from vbes.selector.simdata import SimSceneConfig, sim_splits
 
         parts = spec.split(":")
@@ -276,46 +303,65 @@ def open_data(
             config.train_scenes = int(parts[2])
             config.val_scenes = max(1, int(parts[2]) // 4)
         return sim_splits(config, progress=progress)
-    return _open_store(Path(spec), views, val_fraction, seed)
-
-
-def _open_store(path: Path, views: int, val_fraction: float, seed: int) -> DataSplits:
-    """The store's training scenes, and its test scenes (held-out objects) for validation; a
-    store without test scenes holds out a share of its training objects instead."""
-    from vbes.data import SceneDataset
-
-    if not path.exists():
-        raise ConfigError(f"--data {path}: no such scene store (or use sim:CATALOGUE)")
-    probe = SceneDataset(path, views=None)
-    count = min(views, int(probe.header["views"]))
-    train = SceneDataset(path, split="train", views=count, seed=seed)
-    val: SceneSource = SceneDataset(path, split="test", views=count, seed=seed + 1)
-    if len(val) == 0:
-        kept, held = split_by_object(train.objects, val_fraction, seed)
+    train = _stores(spec, "--data")
+    splits: Any
+    if val_spec is not None:
+        val = _stores(val_spec, "--val-data", like=train[0])
+        count = min(views, *(int(s.header["views"]) for s in train + val))
+        return _splits(_datasets(train, None, count, seed), _datasets(val, None, count, seed + 1), train[0])
+    count = min(views, *(int(s.header["views"]) for s in train))
+    splits = _splits(_datasets(train, "train", count, seed), _datasets(train, "test", count, seed + 1), train[0])
+    if len(splits.val) == 0:
+        kept, held = split_by_object(splits.train.objects, val_fraction, seed)
         # a dataset of its own: training's set_epoch must not redraw the validation views
-        held_out = SceneDataset(path, split="train", views=count, seed=seed + 1)
-        train, val = Subset(train, kept), Subset(held_out, held)
-    return DataSplits(train, val, list(probe.behaviors), probe.library.name, probe.library)
+        held_out = _datasets(train, "train", count, seed + 1)
+        splits.train, splits.val = Subset(splits.train, kept), Subset(held_out, held)
+    return splits
 
 
-def _open_two_stores(train_path: Path, val_path: Path, views: int, seed: int) -> DataSplits:
-    """Train on every scene of one store, validate on every scene of another of the same library."""
+def _stores(spec: str, flag: str, like: Any = None) -> list[Any]:
+    """The scene stores named by ``spec`` (comma-separated paths), opened without views; one
+    library and image size in all of them (and ``like``'s), no collection plan twice."""
     from vbes.data import SceneDataset
 
-    for flag, path in (("--data", train_path), ("--val-data", val_path)):
+    paths = [Path(p) for p in spec.split(",") if p]
+    if not paths:
+        raise ConfigError(f"{flag} {spec!r}: expected a scene store path (or several, comma-separated)")
+    stores = []
+    for path in paths:
         if not path.exists():
-            raise ConfigError(f"{flag} {path}: no such scene store")
-    train = SceneDataset(train_path, views=None)
-    val = SceneDataset(val_path, views=None)
-    if list(val.behaviors) != list(train.behaviors):
-        raise ConfigError(
-            f"--val-data {val_path}: library {val.library.name!r} ({len(val.behaviors)} behaviors) differs from "
-            f"--data's {train.library.name!r} ({len(train.behaviors)} behaviors)"
-        )
-    count = min(views, int(train.header["views"]), int(val.header["views"]))
-    train = SceneDataset(train_path, views=count, seed=seed)
-    val = SceneDataset(val_path, views=count, seed=seed + 1)
-    return DataSplits(train, val, list(train.behaviors), train.library.name, train.library)
+            raise ConfigError(f"{flag} {path}: no such scene store (or use sim:CATALOGUE)")
+        stores.append(SceneDataset(path, views=None))
+    first = like if like is not None else stores[0]
+    digests: dict[str, Path] = {}
+    for path, store in zip(paths, stores, strict=True):
+        h, ref = store.header, first.header
+        if list(store.behaviors) != list(first.behaviors):
+            raise ConfigError(
+                f"{flag} {path}: library {store.library.name!r} ({len(store.behaviors)} behaviors) differs from "
+                f"{first.path}'s {first.library.name!r} ({len(first.behaviors)} behaviors)"
+            )
+        if (h["height"], h["width"]) != (ref["height"], ref["width"]):
+            raise ConfigError(
+                f"{flag} {path}: views of {h['width']} x {h['height']}, expected {ref['width']} x {ref['height']} "
+                f"like {first.path}"
+            )
+        digest = str(h.get("plan_digest"))
+        if digest in digests:
+            raise ConfigError(f"{flag} {path}: the same collection plan as {digests[digest]} (the same scenes twice)")
+        digests[digest] = path
+    return stores
+
+
+def _datasets(stores: list[Any], split: str | None, views: int, seed: int) -> SceneSource:
+    from vbes.data import SceneDataset
+
+    sets = [SceneDataset(s.path, split=split, views=views, seed=seed) for s in stores]
+    return sets[0] if len(sets) == 1 else Concat(sets)
+
+
+def _splits(train: SceneSource, val: SceneSource, first: Any) -> DataSplits:
+    return DataSplits(train, val, list(first.behaviors), first.library.name, first.library)
 
 
 def mirror_item(item: dict[str, Any], y0: float, perm: Sequence[int]) -> dict[str, Any]:
