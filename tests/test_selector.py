@@ -401,7 +401,7 @@ def test_predict_ranks_every_behavior_from_any_box_source(scenes):
     assert given.box_source == "given" and sorted(n for n, _ in given.ranking) == sorted(scenes.behaviors)
     assert probs == sorted(probs, reverse=True) and all(0 < p < 1 for p in probs)
     assert given.best == given.ranking[0][0] and given.latency_ms > 0
-    detected = selector.predict(views_of(item))
+    detected = selector.predict(views_of(item), box_source="detector")
     assert detected.box_source == "detector" and detected.detections is not None
     depth = selector.predict({k: item[k][:3] for k in VIEW_KEYS}, box_source="depth")
     assert depth.box_source == "depth"
@@ -413,7 +413,7 @@ def test_predict_ranks_every_behavior_from_any_box_source(scenes):
     )
     assert float(iou) > 0.5
     # the untrained detector's boxes, tightened by the points inside them (grown 3 cm)
-    refined = selector.predict(views_of(item), box_source="detector+depth")
+    refined = selector.predict(views_of(item))  # the default
     assert refined.box_source == "detector+depth" and len(refined.detections.center) == len(detected.detections.center)
     views = view_batch(*(torch.as_tensor(np.asarray(item[k][:3])[None]) for k in VIEW_KEYS))
     table_z = float(config.model.table_top_center[2])

@@ -87,7 +87,10 @@ def bench_selector(preset: str = "small", steps: int = 10, rounds: int = 3, scen
             f"{config.batch_size / train_cmp.candidate:.2f} samples/s",
         ),
         Row(
-            "inference, 3 views (+ detector)", infer_cmp.candidate, infer_flops, f"{1000 * infer_cmp.candidate:.1f} ms"
+            "inference, 3 views (+ detector, depth refinement)",
+            infer_cmp.candidate,
+            infer_flops,
+            f"{1000 * infer_cmp.candidate:.1f} ms",
         ),
     ]
     return {

@@ -202,7 +202,8 @@ def _selector(box: str, label: str) -> Factory:
     return make
 
 
-register_policy("vbes")(_selector("detector", "V-BEs (ours)"))
+register_policy("vbes")(_selector("detector+depth", "V-BEs (ours)"))
+register_policy("vbes-raw-detector")(_selector("detector", "V-BEs, detector box not refined"))
 register_policy("vbes-gt-box")(_selector("gt", "V-BEs, ground-truth box"))
 register_policy("vbes-depth-box")(_selector("depth", "V-BEs, box from depth"))
 

@@ -329,10 +329,11 @@ def add_commands(sub: Any) -> Any:
     _scene_options(pr)
     pr.add_argument(
         "--box",
-        choices=["detector", "detector+depth", "depth", "gt"],
-        default="detector",
-        help="where the box comes from: the learned detector, it tightened by the depth points, the "
-        "classical box from depth, or the scene's true box (default: detector)",
+        choices=["detector+depth", "detector", "depth", "gt"],
+        default="detector+depth",
+        help="where the box comes from: the learned detector's box tightened by the depth points inside "
+        "it, the detector's box as it is, the classical box from depth, or the scene's true box "
+        "(default: detector+depth)",
     )
     pr.add_argument("--library", default=None, help="with --views: refuse a checkpoint of another library")
     pr.add_argument("--top", type=int, default=10, help="behaviors to print (default: 10)")

@@ -79,13 +79,14 @@ class Selector:
         self,
         views: Sequence[Any] | Mapping[str, np.ndarray],
         box: tuple[np.ndarray, np.ndarray] | None = None,
-        box_source: BoxSource = "detector",
+        box_source: BoxSource = "detector+depth",
     ) -> Prediction:
         """Rank the behaviors for the object in ``views`` (a list of :class:`vbes.sim.View`, or a
         mapping with the item arrays rgb, depth, intrinsics, world_T_cam). Without ``box``
-        (centre, half-extents) the object is found by the learned detector; with
-        ``box_source="detector+depth"`` its boxes are then tightened by the depth points inside
-        them; with ``"depth"`` it is the classical box from depth (the detector if that finds none).
+        (centre, half-extents) the object is found by the learned detector, its boxes then
+        tightened by the depth points inside them (``"detector+depth"``, the default: IoU 0.66 ->
+        0.93 and the selection success of the true box, BENCHMARKS.md); ``"detector"``: its boxes
+        as they are; ``"depth"``: the classical box from depth (the detector if that finds none).
         A 2D-feature network has no detector: it always takes the box from depth."""
         start = time.perf_counter()
         arrays = views_from_list(views) if not isinstance(views, Mapping) else views
