@@ -18,7 +18,7 @@ from vbes.selector.config import preset
 from vbes.selector.data import DataSplits, ViewBatch, collate, split_by_object, to_batch, view_batch
 from vbes.selector.inference import Selector
 from vbes.selector.metrics import average_precision, roc_auc, selection
-from vbes.selector.model import SelectorNet, afford_loss, losses
+from vbes.selector.model import SelectorNet, afford_loss, choice_loss, losses
 from vbes.selector.simdata import SimSceneConfig, sim_splits
 from vbes.selector.train import learning_rate, train_selector
 from vbes.sim.render import View
@@ -121,6 +121,30 @@ def test_afford_loss_is_bce_over_the_tried_behaviors_only():
     flipped = labels.clone()
     flipped[0, 2] = 0.0  # an untried behavior's label does not matter
     assert float(afford_loss(logits, flipped, mask)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_choice_loss_is_the_softmax_mass_on_tried_successes():
+    logits = torch.tensor([[2.0, -1.0, 0.3, 1.0], [0.0, 4.0, -2.0, 1.0], [1.0, 1.0, 1.0, 1.0]])
+    labels = torch.tensor([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.5, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    mask = torch.tensor([[1.0, 1.0, 0.0, 1.0], [1.0, 0.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]])
+    x, y, m = (t.numpy().astype(np.float64) for t in (logits, labels, mask))
+    rows = []
+    for b in range(2):  # the third scene has no success: left out
+        e = np.exp(x[b]) * m[b]
+        rows.append(-np.log((e * y[b]).sum() / e.sum()))
+    assert float(choice_loss(logits, labels, mask)) == pytest.approx(np.mean(rows), rel=1e-5)
+    # scene 0: behavior 2 succeeded but was not tried; scene 1: behavior 1 likewise; only 2 at 0.5
+    assert rows[1] == pytest.approx(-np.log(0.5 * np.exp(-2.0) / (1 + np.exp(-2.0) + np.exp(1.0))))
+    assert float(choice_loss(logits[2:], labels[2:], mask[2:])) == 0.0
+    # only the mass on successes counts, not how it is shared: equivalent successes may stay tied
+    two = torch.tensor([[1.0, 1.0, 0.0]])
+    tied = choice_loss(torch.tensor([[3.0, 3.0, -3.0]]), two, torch.ones(1, 3))
+    shared = choice_loss(torch.tensor([[3.0 + np.log(1.5), 3.0 + np.log(0.5), -3.0]]), two, torch.ones(1, 3))
+    assert float(tied) == pytest.approx(float(shared), rel=1e-4) and float(tied) > 0
+    config = tiny()
+    config.loss.choice = -1.0
+    with pytest.raises(ConfigError, match=r"loss\.choice: expected a weight >= 0"):
+        config.validate()
 
 
 def test_view_consistency_compares_two_disjoint_view_sets_of_the_same_object(scenes):

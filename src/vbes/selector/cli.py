@@ -46,6 +46,8 @@ def _train_config(args: argparse.Namespace):
         "device": args.device,
     }
     merged = deep_merge(base, {k: v for k, v in flags.items() if v is not None})
+    if args.choice_loss is not None:
+        merged = deep_merge(merged, {"loss": {"choice": args.choice_loss}})
     if getattr(args, "features", None):
         merged = deep_merge(merged, {"model": {"features": args.features}})
     config = from_dict(TrainConfig, merged, "train")
@@ -285,6 +287,13 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         default=None,
         help="std in metres of noise on each training crop centre, so the keys tolerate detected boxes "
         "(default: the preset's)",
+    )
+    tr.add_argument(
+        "--choice-loss",
+        type=float,
+        default=None,
+        help="weight of the choice loss: -log of the softmax mass on the behaviors that succeeded, so "
+        "the top-scored one is a success (default: the preset's)",
     )
     tr.add_argument(
         "--mirror",

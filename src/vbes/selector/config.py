@@ -89,6 +89,10 @@ class LossConfig:
     """View consistency (ours, not the paper's): each training scene is also lifted from a
     second, disjoint set of input views, the afford loss is averaged over both, and this
     weights the mean squared difference of the two sets' behavior logits (0: off, one set)."""
+    choice: float = 0.0
+    """Choice loss (ours): ``-log`` of the softmax mass the logits put on the tried behaviors
+    that succeeded, on scenes where one did. The BCE of eq. 2 scores each behavior alone; this
+    asks the top one to be a success, and leaves equivalent successes tied (0: off)."""
 
 
 @dataclass
@@ -151,6 +155,7 @@ class TrainConfig:
         require(self.batch_size >= 1, "batch_size", "an integer >= 1", self.batch_size)
         require(self.lr > 0, "lr", "a positive learning rate", self.lr)
         require(self.loss.consistency >= 0, "loss.consistency", "a weight >= 0", self.loss.consistency)
+        require(self.loss.choice >= 0, "loss.choice", "a weight >= 0", self.loss.choice)
         require(self.lr_schedule in ("constant", "cosine"), "lr_schedule", "constant or cosine", self.lr_schedule)
         ema = self.ema_decay
         require(ema is None or 0 < ema < 1, "ema_decay", "a decay in (0, 1)", ema)

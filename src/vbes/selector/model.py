@@ -175,6 +175,21 @@ def afford_loss(logits: Tensor, labels: Tensor, mask: Tensor) -> Tensor:
     return (bce * mask).sum() / mask.sum().clamp(min=1.0)
 
 
+def choice_loss(logits: Tensor, labels: Tensor, mask: Tensor) -> Tensor:
+    """``-log sum_{tried, succeeded} softmax(logits)`` over the tried behaviors (successes
+    weighted by their success rate), averaged over the scenes where any tried one succeeded."""
+    tried = mask > 0.5
+    masked = logits.masked_fill(~tried, float("-inf"))
+    wins = (labels * mask).clamp(0.0, 1.0)
+    scenes = wins.sum(1) > 0
+    if not bool(scenes.any()):
+        return logits.sum() * 0.0
+    log_p = torch.log_softmax(masked[scenes], dim=1)
+    w = wins[scenes]
+    picked = torch.logsumexp(log_p.masked_fill(w <= 0, float("-inf")) + torch.log(w.clamp(min=1e-12)), dim=1)
+    return -picked.mean()
+
+
 def losses(net: SelectorNet, out: Outputs, batch: SceneBatch, weights: LossConfig) -> dict[str, Tensor]:
     """The loss terms present in ``out`` and their weighted sum ``total`` (eq. 4); the afford
     term only where the batch has labels."""
@@ -192,6 +207,12 @@ def losses(net: SelectorNet, out: Outputs, batch: SceneBatch, weights: LossConfi
             other = afford_loss(out.logits_other, batch.labels, batch.label_mask)
             terms["afford"] = 0.5 * (terms["afford"] + other)
         total = total + weights.lambda_afford * terms["afford"]
+        if weights.choice > 0:
+            terms["choice"] = choice_loss(out.logits, batch.labels, batch.label_mask)
+            if out.logits_other is not None:
+                other = choice_loss(out.logits_other, batch.labels, batch.label_mask)
+                terms["choice"] = 0.5 * (terms["choice"] + other)
+            total = total + weights.choice * terms["choice"]
     if out.logits is not None and out.logits_other is not None:
         terms["consistency"] = nnf.mse_loss(out.logits, out.logits_other)
         total = total + weights.consistency * terms["consistency"]
