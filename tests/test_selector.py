@@ -149,7 +149,7 @@ def test_choice_loss_is_the_softmax_mass_on_tried_successes():
 
 def test_view_consistency_compares_two_disjoint_view_sets_of_the_same_object(scenes):
     config = tiny()
-    config.loss.consistency = 0.5
+    config.loss.consistency, config.loss.choice = 0.5, 0.25
     torch.manual_seed(0)
     net = SelectorNet(config.model, scenes.behaviors)
     items = collate([scenes.train[i] for i in (0, 1)])
@@ -163,7 +163,10 @@ def test_view_consistency_compares_two_disjoint_view_sets_of_the_same_object(sce
     torch.testing.assert_close(terms["consistency"], ((out.logits - other) ** 2).mean())
     halves = [afford_loss(lg, batch.labels, batch.label_mask) for lg in (out.logits, other)]
     torch.testing.assert_close(terms["afford"], 0.5 * (halves[0] + halves[1]))
-    parts = sum(terms[k] for k in ("occupancy", "view", "afford", "detector")) + 0.5 * terms["consistency"]
+    choices = [choice_loss(lg, batch.labels, batch.label_mask) for lg in (out.logits, other)]
+    torch.testing.assert_close(terms["choice"], 0.5 * (choices[0] + choices[1]))
+    parts = sum(terms[k] for k in ("occupancy", "view", "afford", "detector"))
+    parts = parts + 0.5 * terms["consistency"] + 0.25 * terms["choice"]
     torch.testing.assert_close(terms["total"], parts)
     assert "consistency" not in losses(net, net.forward_batch(plain), plain, config.loss)
     # keys mode: the gradient of the consistency term reaches the keys and nothing else
