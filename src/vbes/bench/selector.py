@@ -66,6 +66,9 @@ def bench_selector(preset: str = "small", steps: int = 10, rounds: int = 3, scen
     def infer() -> None:
         selector.predict(views)
 
+    def infer_raw() -> None:
+        selector.predict(views, box_source="detector")
+
     a = torch.randn(MATMUL_N, MATMUL_N)
 
     def matmul() -> None:
@@ -74,10 +77,12 @@ def bench_selector(preset: str = "small", steps: int = 10, rounds: int = 3, scen
     train_flops = count_flops(train_step)
     with torch.no_grad():
         infer_flops = count_flops(infer)
+        raw_flops = count_flops(infer_raw)
     calls = max(1, steps)
     train_cmp = compare("train", matmul, train_step, calls, rounds)
     infer_cmp = compare("infer", matmul, infer, calls, rounds)
-    base = min(train_cmp.baseline, infer_cmp.baseline)
+    raw_cmp = compare("infer-raw", matmul, infer_raw, calls, rounds)
+    base = min(train_cmp.baseline, infer_cmp.baseline, raw_cmp.baseline)
     rows = [
         Row(f"baseline: {MATMUL_N}^3 float32 matmul", base, 2.0 * MATMUL_N**3),
         Row(
@@ -86,11 +91,12 @@ def bench_selector(preset: str = "small", steps: int = 10, rounds: int = 3, scen
             train_flops,
             f"{config.batch_size / train_cmp.candidate:.2f} samples/s",
         ),
+        Row("inference, 3 views (+ detector)", raw_cmp.candidate, raw_flops, f"{1000 * raw_cmp.candidate:.1f} ms"),
         Row(
             "inference, 3 views (+ detector, depth refinement)",
             infer_cmp.candidate,
             infer_flops,
-            f"{1000 * infer_cmp.candidate:.1f} ms",
+            f"{1000 * infer_cmp.candidate:.1f} ms, {infer_cmp.candidate / raw_cmp.candidate:.2f}x the raw box",
         ),
     ]
     return {
@@ -108,10 +114,11 @@ def format_results(result: dict) -> str:
     lines = [
         f"selector preset {result['preset']}: memory {result['memory_grid']}, features {result['feature_grid']}, "
         f"key length {result['key_length']}, {result['parameters']:,} parameters, {result['threads']} threads",
-        f"{'what':<44} {'ms/call':>9} {'GFLOP/call':>11} {'GFLOP/s':>8}  note",
     ]
+    w = max(len(r.name) for r in result["rows"])
+    lines.append(f"{'what':<{w}} {'ms/call':>9} {'GFLOP/call':>11} {'GFLOP/s':>8}  note")
     for r in result["rows"]:
-        lines.append(f"{r.name:<44} {1000 * r.seconds:>9.1f} {r.flops / 1e9:>11.3f} {r.gflops_per_s:>8.1f}  {r.note}")
+        lines.append(f"{r.name:<{w}} {1000 * r.seconds:>9.1f} {r.flops / 1e9:>11.3f} {r.gflops_per_s:>8.1f}  {r.note}")
     base = result["rows"][0].gflops_per_s
     for r in result["rows"][1:]:
         lines.append(f"{r.name}: {r.gflops_per_s / base:.0%} of the matmul rate")

@@ -186,10 +186,13 @@ def refine_with_depth(
     are kept."""
     points, valid = unproject_depth(depth.cpu(), K.cpu(), world_T_cam.cpu())
     points, valid = points.reshape(-1, 3), valid.reshape(-1)
+    margin = 0.01
+    points = points[valid & (points[:, 2] >= table_z + margin)]  # the table's points, once for all boxes
+    valid = torch.ones(len(points), dtype=torch.bool)
     centers, halves = boxes.center.copy(), boxes.half_extents.copy()
     for i, (c, h) in enumerate(zip(boxes.center, boxes.half_extents, strict=True)):
         lo, hi = tuple(float(v) for v in c - h - grow), tuple(float(v) for v in c + h + grow)
-        found = _cluster_box(points, valid, VoxelGrid(lo, hi, (1, 1, 1)), table_z, 0.01, 0.01)
+        found = _cluster_box(points, valid, VoxelGrid(lo, hi, (1, 1, 1)), table_z, margin, 0.01)
         if found is not None:
             centers[i], halves[i] = found.center[0], found.half_extents[0]
     return Boxes(centers, halves, boxes.score.copy())
