@@ -297,6 +297,10 @@ def test_tiny_preset_trains_and_the_loss_drops(scenes, tmp_path):
     for key in ("auc", "selection", "oracle", "best_single", "random", "occupancy_iou", "view_l2", "detector_iou"):
         assert key in last
     assert last["oracle"] >= last["selection"] and last["oracle"] >= last["best_single"] >= last["random"]
+    by = last["selection_by_category"]
+    assert sum(v["scenes"] for v in by.values()) == last["selection_scenes"]
+    picked = sum(v["selection"] * v["scenes"] for v in by.values()) / last["selection_scenes"]
+    assert picked == pytest.approx(last["selection"])
     assert (tmp_path / "run" / "best.pt").is_file() and list((tmp_path / "run" / "tb").iterdir())
 
 
@@ -463,6 +467,13 @@ def test_roc_auc_and_selection_against_brute_force():
     assert sel["scenes"] == 3 and sel["selection"] == pytest.approx(2 / 3) and sel["oracle"] == 1.0
     assert sel["best_single"] == pytest.approx(2 / 3) and sel["best_single_name"] == "a"
     assert sel["random"] == pytest.approx(4 / 9)
+    from vbes.selector.validate import _by_category
+
+    by = _by_category(probs, labels, mask, np.array(["x", "y", "x", "y"]), ["a", "b", "c"])
+    assert by == {
+        "x": {"scenes": 2, "selection": 1.0, "oracle": 1.0},
+        "y": {"scenes": 1, "selection": 0.0, "oracle": 1.0},
+    }
     # AP: hits ranked 1st and 3rd of 3 detections over 2 objects -> 1/2 * 1 + 1/2 * 2/3
     assert average_precision(np.array([0.9, 0.8, 0.7]), np.array([1, 0, 1]), 2) == pytest.approx(0.5 + 1 / 3)
 

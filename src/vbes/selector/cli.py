@@ -185,6 +185,12 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     for key, label in VALIDATE_FIGURES:
         if metrics.get(key) is not None:
             print(f"  {label}: {_fmt(metrics[key])}")
+    by = metrics.get("selection_by_category") or {}
+    if by:
+        cells = [
+            f"{c} {round(v['selection'] * v['scenes'])}/{v['scenes']} (oracle {v['oracle']:.2f})" for c, v in by.items()
+        ]
+        print("  selection by category: " + ", ".join(cells))
     if args.json:
         record = {"checkpoint": str(path), "step": payload.get("step"), "data": args.data, "split": args.split}
         body = {**record, "config": to_dict(config), "metrics": metrics}

@@ -90,7 +90,7 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
     step = max(config.batch_size, 4)
     sums: dict[str, list[float]] = defaultdict(list)
     probs: dict[str, list[np.ndarray]] = defaultdict(list)
-    labels, masks, same, same_outcome = [], [], [], []
+    labels, masks, same, same_outcome, categories = [], [], [], [], []
     detections: dict[str, list] = {"scores": [], "hits": []}
     for start in range(0, n, step):
         collated = collate([data[i] for i in range(start, min(n, start + step))])
@@ -123,6 +123,7 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
         if batch.labels is not None and batch.label_mask is not None:
             labels.append(batch.labels.cpu().numpy())
             masks.append(batch.label_mask.cpu().numpy())
+            categories += list(collated.get("category") or ["?"] * len(batch.labels))
     net.train(was_training)
     result: dict[str, Any] = {"scenes": n, **{k: float(np.mean(v)) for k, v in sums.items()}}
     if detections["scores"]:
@@ -137,12 +138,25 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
         sel = selection(p, y, m, net.behaviors)
         result["selection_scenes"] = sel.pop("scenes")
         result.update(sel)
+        result["selection_by_category"] = _by_category(p, y, m, np.asarray(categories), net.behaviors)
         for source in ("detected", "refined", "depth_box"):
             if not probs[source]:
                 continue
             alt = selection(np.concatenate(probs[source]), y, m, net.behaviors)
             result[f"selection_{source}"] = alt.get("selection")
     return result
+
+
+def _by_category(p: np.ndarray, y: np.ndarray, m: np.ndarray, categories: np.ndarray, behaviors: list[str]):
+    """Selection and oracle per object category (where the selector fails), on the scenes
+    with every behavior tried."""
+    out = {}
+    for c in sorted(set(categories.tolist())):
+        rows = categories == c
+        sel = selection(p[rows], y[rows], m[rows], behaviors)
+        if sel["scenes"]:
+            out[c] = {"scenes": sel["scenes"], "selection": sel["selection"], "oracle": sel["oracle"]}
+    return out
 
 
 def headline(metrics: dict[str, Any], metric: str) -> list[float]:
