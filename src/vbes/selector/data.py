@@ -304,13 +304,12 @@ def open_data(
             config.val_scenes = max(1, int(parts[2]) // 4)
         return sim_splits(config, progress=progress)
     train = _stores(spec, "--data")
-    splits: Any
     if val_spec is not None:
         val = _stores(val_spec, "--val-data", like=train[0])
         count = min(views, *(int(s.header["views"]) for s in train + val))
         return _splits(_datasets(train, None, count, seed), _datasets(val, None, count, seed + 1), train[0])
     count = min(views, *(int(s.header["views"]) for s in train))
-    splits = _splits(_datasets(train, "train", count, seed), _datasets(train, "test", count, seed + 1), train[0])
+    splits: Any = _splits(_datasets(train, "train", count, seed), _datasets(train, "test", count, seed + 1), train[0])
     if len(splits.val) == 0:
         kept, held = split_by_object(splits.train.objects, val_fraction, seed)
         # a dataset of its own: training's set_epoch must not redraw the validation views

@@ -4,6 +4,7 @@ and the self-supervised and detector heads that share the features."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -190,6 +191,15 @@ def choice_loss(logits: Tensor, labels: Tensor, mask: Tensor) -> Tensor:
     return -picked.mean()
 
 
+def _over_view_sets(loss: Callable[[Tensor, Tensor, Tensor], Tensor], out: Outputs, batch: SceneBatch) -> Tensor:
+    """A label loss of the logits, averaged with that of the second view set's where there is one."""
+    assert out.logits is not None and batch.labels is not None and batch.label_mask is not None
+    value = loss(out.logits, batch.labels, batch.label_mask)
+    if out.logits_other is not None:
+        value = 0.5 * (value + loss(out.logits_other, batch.labels, batch.label_mask))
+    return value
+
+
 def losses(net: SelectorNet, out: Outputs, batch: SceneBatch, weights: LossConfig) -> dict[str, Tensor]:
     """The loss terms present in ``out`` and their weighted sum ``total`` (eq. 4); the afford
     term only where the batch has labels."""
@@ -202,16 +212,10 @@ def losses(net: SelectorNet, out: Outputs, batch: SceneBatch, weights: LossConfi
         terms["view"] = nnf.mse_loss(out.view, out.view_target)
         total = total + weights.view * terms["view"]
     if out.logits is not None and batch.labels is not None and batch.label_mask is not None:
-        terms["afford"] = afford_loss(out.logits, batch.labels, batch.label_mask)
-        if out.logits_other is not None:
-            other = afford_loss(out.logits_other, batch.labels, batch.label_mask)
-            terms["afford"] = 0.5 * (terms["afford"] + other)
+        terms["afford"] = _over_view_sets(afford_loss, out, batch)
         total = total + weights.lambda_afford * terms["afford"]
         if weights.choice > 0:
-            terms["choice"] = choice_loss(out.logits, batch.labels, batch.label_mask)
-            if out.logits_other is not None:
-                other = choice_loss(out.logits_other, batch.labels, batch.label_mask)
-                terms["choice"] = 0.5 * (terms["choice"] + other)
+            terms["choice"] = _over_view_sets(choice_loss, out, batch)
             total = total + weights.choice * terms["choice"]
     if out.logits is not None and out.logits_other is not None:
         terms["consistency"] = nnf.mse_loss(out.logits, out.logits_other)
