@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from helpers import inside_pieces
-from vbes.config import ConfigError
+from vbes.config import ConfigError, to_dict
 from vbes.objects import collision
 from vbes.objects.catalogue import (
     GRASP_MASS,
@@ -18,6 +18,7 @@ from vbes.objects.catalogue import (
     CatalogueConfig,
     build_catalogue,
     catalogue_config,
+    object_specs,
     procedural_object,
 )
 from vbes.objects.families import FAMILIES
@@ -189,6 +190,24 @@ def test_catalogue_config_errors_name_the_field(tmp_path):
     good = tmp_path / "good.json"
     good.write_text(json.dumps({"name": "mine", "categories": ["knife"], "objects": 3, "test_objects": 1}))
     assert catalogue_config(str(good)).categories == ("knife",)
+    bad.write_text(json.dumps({"preset": "grasp-huge", "seed": 1}))
+    with pytest.raises(ConfigError, match=r"cat.json.preset: expected one of grasp-tiny"):
+        catalogue_config(str(bad))
+    bad.write_text(json.dumps(["grasp-small"]))
+    with pytest.raises(ConfigError, match="expected a JSON object"):
+        catalogue_config(str(bad))
+
+
+def test_catalogue_json_starts_from_a_preset(tmp_path):
+    """A JSON catalogue naming a preset keeps every preset field it does not set (the grasp
+    sets' 1 kg mass included) and takes the file's stem as its name."""
+    path = tmp_path / "grasp-small-s1.json"
+    path.write_text(json.dumps({"preset": "grasp-small", "seed": 1}))
+    config, preset = catalogue_config(str(path)), catalogue_config("grasp-small")
+    assert (config.name, config.seed, config.mass) == ("grasp-small-s1", 1, GRASP_MASS)
+    assert to_dict(config) == {**to_dict(preset), "name": "grasp-small-s1", "seed": 1}
+    specs = object_specs(config)
+    assert len(specs) == 24 and not {s.name for s in specs} & {s.name for s in object_specs(preset)}
 
 
 class _RejectCategory:

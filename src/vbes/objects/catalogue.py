@@ -30,7 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vbes import geometry
-from vbes.config import ConfigError, from_dict, read_json, require
+from vbes.config import ConfigError, deep_merge, from_dict, read_json, require, to_dict
 from vbes.files import atomic_write_bytes, cache_dir
 from vbes.objects.collision import DecompositionConfig
 from vbes.objects.families import FAMILIES
@@ -129,14 +129,23 @@ PRESETS: dict[str, Callable[[], CatalogueConfig]] = {
 
 
 def catalogue_config(name_or_path: str) -> CatalogueConfig:
-    """A preset by name, or a JSON file of :class:`CatalogueConfig` fields."""
+    """A preset by name, or a JSON file of :class:`CatalogueConfig` fields. The file may name a
+    ``"preset"`` to start from: ``{"preset": "grasp-small", "seed": 1}`` is grasp-small's
+    recipe with other instances (its ``name`` defaults to the file's stem)."""
     if name_or_path in PRESETS:
         config = PRESETS[name_or_path]()
     else:
         path = Path(name_or_path)
         if not path.is_file():
             raise ConfigError(f"catalogue {name_or_path!r}: not a preset ({', '.join(PRESETS)}) nor a JSON file")
-        config = from_dict(CatalogueConfig, read_json(path), f"{path}")
+        data = read_json(path)
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: expected a JSON object of catalogue fields, got {type(data).__name__}")
+        if "preset" in data:
+            base = data.pop("preset")
+            require(isinstance(base, str) and base in PRESETS, f"{path}.preset", f"one of {', '.join(PRESETS)}", base)
+            data = deep_merge(to_dict(PRESETS[base]()), {"name": path.stem}, data)
+        config = from_dict(CatalogueConfig, data, f"{path}")
     config.validate()
     return config
 
