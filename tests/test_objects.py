@@ -206,6 +206,7 @@ def test_catalogue_json_starts_from_a_preset(tmp_path):
     config, preset = catalogue_config(str(path)), catalogue_config("grasp-small")
     assert (config.name, config.seed, config.mass) == ("grasp-small-s1", 1, GRASP_MASS)
     assert to_dict(config) == {**to_dict(preset), "name": "grasp-small-s1", "seed": 1}
+    assert config == catalogue_config("grasp-small-s1")
     specs = object_specs(config)
     assert len(specs) == 24 and not {s.name for s in specs} & {s.name for s in object_specs(preset)}
 
@@ -240,7 +241,7 @@ def test_failing_objects_are_repaired_then_rejected_with_the_reason(tmp_path, mo
     assert validator.calls == []
 
 
-@pytest.mark.parametrize("preset", ["grasp-small", "push-small"])
+@pytest.mark.parametrize("preset", ["grasp-small", "grasp-small-s1", "push-small"])
 def test_every_object_of_the_small_presets_settles(preset):
     """The acceptance check of the issue: nothing rejected, nothing needed repair."""
     cat = build_catalogue(PRESETS[preset](), validator=SettleCheck(), workers=2)

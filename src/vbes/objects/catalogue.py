@@ -122,6 +122,9 @@ PRESETS: dict[str, Callable[[], CatalogueConfig]] = {
     "grasp-tiny": _preset("grasp-tiny", GRASP_CATEGORIES, 12, 6, 12, 6, GRASP_MASS),
     "grasp-small": _preset("grasp-small", GRASP_CATEGORIES, 24, 6, 60, 20, GRASP_MASS),
     "grasp-paper": _preset("grasp-paper", GRASP_CATEGORIES, 274, 67, 600, 200, GRASP_MASS),
+    # grasp-small's recipe with 24 other instances: more training objects for the small
+    # selector, none an instance of grasp-small's (its test objects stay unseen)
+    "grasp-small-s1": lambda: dataclasses.replace(PRESETS["grasp-small"](), name="grasp-small-s1", seed=1),
     "push-tiny": _preset("push-tiny", ("bowl", "can", "mug", "knife"), 8, 4, 8, 4),
     "push-small": _preset("push-small", PUSH_CATEGORIES, 36, 12, 60, 20),
     "push-paper": _preset("push-paper", PUSH_CATEGORIES, 100, 25, 615, 200),
