@@ -209,6 +209,9 @@ def test_catalogue_json_starts_from_a_preset(tmp_path):
     assert config == catalogue_config("grasp-small-s1")
     specs = object_specs(config)
     assert len(specs) == 24 and not {s.name for s in specs} & {s.name for s in object_specs(preset)}
+    # other instances, not renamed ones: the seed draws other shapes
+    a, b = procedural_object("plate", 0, seed=0), procedural_object("plate", 0, seed=config.seed)
+    assert not np.allclose(np.ptp(a.vertices, axis=0), np.ptp(b.vertices, axis=0), atol=1e-3)
 
 
 class _RejectCategory:
