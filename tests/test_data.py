@@ -466,7 +466,7 @@ def _config_with(library: Path) -> CollectConfig:
 def test_selector_trains_on_several_stores_of_one_library(config, files, tmp_path):
     """Stores from two collection seeds concatenate; objects are held out across both; the same
     plan twice, another library or a missing store is refused by name."""
-    from vbes.selector.data import open_data, set_epoch
+    from vbes.selector.data import behavior_prior, label_table, open_data, set_epoch
 
     small = replace(config, split="train", behaviors_per_scene=1)
     a, b = tmp_path / "a", tmp_path / "b"
@@ -483,6 +483,13 @@ def test_selector_trains_on_several_stores_of_one_library(config, files, tmp_pat
     held = set(objects(both.val))
     assert held == set(objects(one.val)) and not held & set(objects(both.train))
     assert len(objects(both.val)) > len(objects(one.val))  # the held-out objects' scenes of both stores
+    # labels read from the stores' tables (no views) are the items' own, through concat and subset
+    labels, mask = label_table(both.train)
+    items = [both.train[i] for i in range(len(both.train))]
+    np.testing.assert_array_equal(labels, np.stack([it["labels"] for it in items]))
+    np.testing.assert_array_equal(mask, np.stack([it["label_mask"] for it in items]))
+    tried = mask.sum(0)
+    np.testing.assert_allclose(behavior_prior(both.train), np.where(tried > 0, (labels * mask).sum(0) / tried, 0.0))
     boxes = {tuple(np.round(both.train[i]["box_center"], 6)) for i in range(len(both.train))}
     assert len(boxes) == len(both.train)  # no scene twice
     before = [tuple(both.train[i]["view_ids"]) for i in range(len(both.train))]

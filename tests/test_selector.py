@@ -15,12 +15,21 @@ from vbes.perception.detector import box_iou, refine_with_depth
 from vbes.selector.checkpoint import init_from, load_checkpoint, load_net, save_checkpoint
 from vbes.selector.cli import add_bench, add_commands
 from vbes.selector.config import preset
-from vbes.selector.data import DataSplits, ViewBatch, collate, split_by_object, to_batch, view_batch
+from vbes.selector.data import (
+    DataSplits,
+    ViewBatch,
+    behavior_prior,
+    collate,
+    split_by_object,
+    to_batch,
+    view_batch,
+)
 from vbes.selector.inference import Selector
-from vbes.selector.metrics import average_precision, roc_auc, selection
+from vbes.selector.metrics import average_precision, choose, roc_auc, selection
 from vbes.selector.model import SelectorNet, afford_loss, choice_loss, losses
 from vbes.selector.simdata import SimSceneConfig, sim_splits
 from vbes.selector.train import learning_rate, train_selector
+from vbes.selector.validate import validate
 from vbes.sim.render import View
 
 torch.set_num_threads(1)
@@ -302,6 +311,13 @@ def test_tiny_preset_trains_and_the_loss_drops(scenes, tmp_path):
     picked = sum(v["selection"] * v["scenes"] for v in by.values()) / last["selection_scenes"]
     assert picked == pytest.approx(last["selection"])
     assert (tmp_path / "run" / "best.pt").is_file() and list((tmp_path / "run" / "tb").iterdir())
+    # the checkpoint keeps each behavior's success rate on the training scenes (the choice's prior)
+    labels = np.stack([scenes.train[i]["labels"] for i in range(len(scenes.train))])
+    mask = np.stack([scenes.train[i]["label_mask"] for i in range(len(scenes.train))])
+    expect = (labels * mask).sum(0) / np.maximum(mask.sum(0), 1)
+    np.testing.assert_allclose(trained.behavior_prior, expect, atol=1e-6)
+    np.testing.assert_allclose(load_net(tmp_path / "run" / "best.pt")[0].behavior_prior, expect, atol=1e-6)
+    np.testing.assert_allclose(behavior_prior(scenes.train), expect, atol=1e-6)
 
 
 def test_a_resumed_run_equals_an_uninterrupted_one(scenes, tmp_path):
@@ -394,6 +410,10 @@ def test_a_checkpoint_of_another_library_is_refused(scenes, tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ConfigError, match=r"junk\.pt: not a readable checkpoint"):
         Selector.load(tmp_path / "junk.pt")
+    net.behavior_prior = [0.5, 0.5]
+    save_checkpoint(tmp_path / "short.pt", config, net, scenes.library)
+    with pytest.raises(ConfigError, match=rf"short\.pt: behavior_prior: expected {len(scenes.behaviors)} rates"):
+        Selector.load(tmp_path / "short.pt")
 
 
 VIEW_KEYS = ("rgb", "depth", "intrinsics", "world_T_cam")
@@ -478,6 +498,54 @@ def test_roc_auc_and_selection_against_brute_force():
     assert average_precision(np.array([0.9, 0.8, 0.7]), np.array([1, 0, 1]), 2) == pytest.approx(0.5 + 1 / 3)
 
 
+def test_choose_prefers_the_training_favourite_among_near_ties_only():
+    probs = np.array([[0.90, 0.895, 0.50], [0.90, 0.80, 0.95], [0.60, 0.60, 0.10], [0.50, 0.48, 0.499]])
+    prior = np.array([0.2, 0.6, 0.9])
+    for plain in (choose(probs), choose(probs, prior, 0.0), choose(probs, None, 0.1)):
+        np.testing.assert_array_equal(plain, [0, 2, 0, 0])  # the argmax, first of ties
+    np.testing.assert_array_equal(choose(probs, prior, 0.01), [1, 2, 1, 2])
+    np.testing.assert_array_equal(choose(probs, prior, 0.2), [1, 2, 1, 2])  # 0.50 is 0.4 below 0.90
+    np.testing.assert_array_equal(choose(probs, prior, 0.45), [2, 2, 1, 2])
+    # equal priors: the first in the library, whichever is more probable (a fixed order)
+    tied = np.array([[0.70, 0.71, 0.705], [0.71, 0.70, 0.705]])
+    np.testing.assert_array_equal(choose(tied, np.array([0.5, 0.5, 0.1]), 0.05), [0, 0])
+    rng = np.random.default_rng(3)
+    p, pr = rng.random((200, 6)).round(1), rng.random(6).round(1)
+    for margin in (0.05, 0.15, 0.3):
+        expect = []
+        for row in p:
+            near = [i for i in range(6) if row[i] >= row.max() - margin]
+            expect.append(max(near, key=lambda i: (pr[i], -i)))
+        np.testing.assert_array_equal(choose(p, pr, margin), expect)
+    with pytest.raises(ValueError, match="prior: expected 3 values"):
+        choose(probs, np.ones(4), 0.1)
+
+
+def test_a_wide_margin_makes_the_training_favourite_every_choice(scenes):
+    """Validation and inference choose by the rule; the argmax figures are reported beside."""
+    config = tiny()
+    torch.manual_seed(0)
+    net = SelectorNet(config.model, scenes.behaviors)
+    plain = validate(net, scenes.val, config)
+    assert plain["selection"] == plain["selection_argmax"]
+    assert plain["view_invariance"] == plain["view_invariance_argmax"]
+    favourite = 2
+    net.behavior_prior = [0.9 if i == favourite else 0.1 for i in range(len(scenes.behaviors))]
+    assert validate(net, scenes.val, config)["selection"] == plain["selection"]  # margin 0: the argmax
+    wide = validate(net, scenes.val, replace(config, choice_margin=0.999))
+    labels = np.stack([scenes.val[i]["labels"] for i in range(len(scenes.val))])
+    assert wide["view_invariance"] == 1.0 and wide["view_invariance_argmax"] == plain["view_invariance"]
+    assert wide["selection"] == pytest.approx(float((labels[:, favourite] > 0.5).mean()))
+    assert wide["selection_argmax"] == plain["selection"]
+    item = scenes.val[0]
+    box = (item["box_center"], item["box_half_extents"])
+    pred = Selector(net, replace(config, choice_margin=0.999), scenes.library).predict(views_of(item), box=box)
+    assert pred.best == scenes.behaviors[favourite] and pred.ranking[0][1] < 0.999
+    assert Selector(net, config, scenes.library).predict(views_of(item), box=box).best == pred.ranking[0][0]
+    with pytest.raises(ConfigError, match=r"^choice_margin: expected a probability margin in \[0, 1\), got 1.0$"):
+        replace(config, choice_margin=1.0).validate()
+
+
 def test_split_by_object_holds_out_whole_objects():
     objects = ["a", "b", "a", "c", "d", "b", "e", "e"]
     train, val = split_by_object(objects, 0.4, seed=1)
@@ -509,7 +577,7 @@ def test_commands_train_predict_picture_and_bench(scenes, tmp_path, capsys):
     assert run_cli(["selector", "predict", ckpt, *scene, "--box", "depth", "--top", "3", "--library", "grasp-30"]) == 0
     printed = capsys.readouterr().out
     assert "box (depth)" in printed and "latency" in printed and "stored: " in printed
-    assert len(printed.splitlines()) == 5
+    assert len(printed.splitlines()) == 6 and "choice: " in printed
     with pytest.raises(ConfigError, match="not of 'push-scripted'"):
         run_cli(["selector", "predict", ckpt, *scene, "--library", "push-scripted"])
     assert run_cli(["selector", "pictures", ckpt, *scene, "--out", str(tmp_path / "pics")]) == 0
@@ -519,12 +587,19 @@ def test_commands_train_predict_picture_and_bench(scenes, tmp_path, capsys):
     figures = tmp_path / "val.json"
     assert run_cli(["selector", "validate", ckpt, "--data", "sim:grasp-tiny:4", "--json", str(figures)]) == 0
     printed = capsys.readouterr().out
-    assert "selection (stored outcome of the top behavior)" in printed and "view invariance" in printed
+    assert "selection (stored outcome of the chosen behavior)" in printed and "view invariance" in printed
     recorded, again = load_checkpoint(out / "best.pt")["metrics"], json.loads(figures.read_text())["metrics"]
     for key in ("auc", "selection", "oracle", "view_invariance", "detector_iou", "occupancy_iou", "view_l2"):
         assert again[key] == pytest.approx(recorded[key], abs=1e-6), key
     with pytest.raises(ConfigError, match=r"--data .*none: no such scene store"):
         run_cli(["selector", "validate", ckpt, "--data", str(tmp_path / "none")])
+    # a margin over every probability: the training favourite always, from any views
+    wide = ["selector", "validate", ckpt, "--data", "sim:grasp-tiny:4", "--choice-margin", "0.999"]
+    assert run_cli([*wide, "--json", str(figures)]) == 0
+    assert "within 0.999 of the top" in capsys.readouterr().out
+    assert json.loads(figures.read_text())["metrics"]["view_invariance"] == 1.0
+    with pytest.raises(ConfigError, match=r"^choice_margin: expected a probability margin"):
+        run_cli([*wide[:-1], "1.5"])
     assert run_cli(["bench", "selector", "--preset", "tiny", "--steps", "1", "--rounds", "1"]) == 0
     printed = capsys.readouterr().out
     assert "baseline" in printed and "samples/s" in printed and "of the matmul rate" in printed
@@ -537,7 +612,8 @@ def test_presets_have_the_documented_shapes():
     assert paper.model.grid.shape == (64, 64, 64) and paper.model.grid.extent == (1.0, 1.0, 1.0)
     assert paper.input_views == 5 and paper.model.key_length == 16**3 * 64 and paper.model.crop_size == 0.32
     assert paper.model.view.planes == 32 and paper.model.view.size == (64, 64) and paper.steps == 40_000
-    assert paper.device == "cuda"
+    assert paper.device == "cuda" and paper.choice_margin == 0.0  # the paper's argmax
+    assert preset("small").choice_margin == 0.01 and preset("tiny").choice_margin == 0.0
     for name in ("tiny", "small", "paper"):
         p = replace(preset(name), device="cpu")
         p.validate()

@@ -29,6 +29,7 @@ def save_checkpoint(path: Path, config: TrainConfig, net: SelectorNet, library: 
         "config": to_dict(config),
         "library": {"name": library, "behaviors": list(net.behaviors)},
         "model": net.state_dict(),
+        "behavior_prior": net.behavior_prior,
         **extra,
     }
     buf = io.BytesIO()
@@ -85,8 +86,19 @@ def load_net(
     config = checkpoint_config(payload, Path(path))
     net = SelectorNet(config.model, list(payload["library"]["behaviors"]))
     net.load_state_dict(payload["model"])
+    net.behavior_prior = _prior(payload, net.behaviors, Path(path))
     net.eval()
     return net, config, payload
+
+
+def _prior(payload: dict[str, Any], behaviors: list[str], path: Path) -> list[float] | None:
+    """The checkpoint's training success per behavior (None in checkpoints older than it)."""
+    prior = payload.get("behavior_prior")
+    if prior is None:
+        return None
+    if not isinstance(prior, list) or len(prior) != len(behaviors):
+        raise ConfigError(f"{path}: behavior_prior: expected {len(behaviors)} rates, one per behavior")
+    return [float(v) for v in prior]
 
 
 def init_from(net: SelectorNet, path: Path) -> list[str]:

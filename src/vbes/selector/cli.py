@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,7 @@ def _train_config(args: argparse.Namespace):
         "ema_decay": args.ema_decay,
         "crop_jitter": args.crop_jitter,
         "mirror": args.mirror,
+        "choice_margin": args.choice_margin,
         "val_every": args.val_every,
         "seed": args.seed,
         "device": args.device,
@@ -133,9 +135,11 @@ def _cmd_selector_predict(args: argparse.Namespace) -> int:
         outcome = "" if name not in labels else "success" if labels[name] > 0.5 else "failure"
         outcome = "not tried" if outcome and tried[name] < 0.5 else outcome
         print(f"{name:<24} {p:.3f}" + (f"  stored: {outcome}" if outcome else ""))
+    print(f"choice: {pred.best}")
     print(f"latency: {pred.latency_ms:.1f} ms first call, {again.latency_ms:.1f} ms warm ({len(item['rgb'])} views)")
     if args.json:
-        print(json.dumps({"box_source": pred.box_source, "box_center": c, "ranking": pred.ranking}))
+        record = {"box_source": pred.box_source, "box_center": c, "choice": pred.best, "ranking": pred.ranking}
+        print(json.dumps(record))
     return 0
 
 
@@ -146,10 +150,12 @@ VALIDATE_FIGURES = (
     ("best_single", "best single behavior"),
     ("random", "random behavior"),
     ("selection_over_oracle", "selection / oracle"),
+    ("selection_argmax", "selection, plain argmax"),
     ("selection_detected", "selection, detected box"),
     ("selection_refined", "selection, detected box refined by the depth points"),
     ("selection_depth_box", "selection, box from depth"),
-    ("view_invariance", "view invariance (same top behavior from 3 other views)"),
+    ("view_invariance", "view invariance (the same choice from 3 other views)"),
+    ("view_invariance_argmax", "view invariance, plain argmax"),
     ("view_invariance_outcome", "same stored outcome from 3 other views"),
     ("detector_iou", "detector mean 3D IoU"),
     ("detector_ap25", "detector AP@0.25"),
@@ -172,6 +178,9 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     _threads(args)
     path = Path(args.checkpoint)
     net, config, payload = load_net(path)
+    if args.choice_margin is not None:
+        config = dataclasses.replace(config, choice_margin=args.choice_margin)
+        config.validate()
     data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False)
     check_library(payload, data.behaviors, data.library, path)
     source = data.val if args.split == "val" else data.train
@@ -179,9 +188,11 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     n = metrics.get("selection_scenes") or 0
     what = "held-out" if args.split == "val" else "training"
     print(f"{path} (step {payload.get('step')}) on {metrics['scenes']} {what} scenes of {args.data}")
+    if config.choice_margin > 0 and net.behavior_prior is not None:
+        print(f"  choice: of the behaviors within {config.choice_margin} of the top, the most successful in training")
     if n:
         picked = Rate(round(metrics["selection"] * n), n)
-        print(f"  selection (stored outcome of the top behavior): {picked} on {n} scenes with every behavior tried")
+        print(f"  selection (stored outcome of the chosen behavior): {picked} on {n} scenes with every behavior tried")
     for key, label in VALIDATE_FIGURES:
         if metrics.get(key) is not None:
             print(f"  {label}: {_fmt(metrics[key])}")
@@ -309,12 +320,23 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         "each behavior's mirror image (refused where the library has none); auto: on where it has "
         "them (default: the preset's; small: auto)",
     )
+    _choice_margin_option(tr, "the preset's")
     tr.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
     tr.add_argument("--device", default=None, help="cpu or cuda[:N] (default: the preset's; paper: cuda)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     _threads_option(tr)
     tr.set_defaults(func=_cmd_train_selector)
     return tr
+
+
+def _choice_margin_option(parser: argparse.ArgumentParser, default: str) -> None:
+    parser.add_argument(
+        "--choice-margin",
+        type=float,
+        default=None,
+        help="choose, of the behaviors within this predicted probability of the most likely one, the one "
+        f"most successful on the training data; 0: the plain argmax (default: {default})",
+    )
 
 
 def _scene_options(parser: argparse.ArgumentParser) -> None:
@@ -369,6 +391,7 @@ def add_commands(sub: Any) -> Any:
     val.add_argument("--split", choices=["val", "train"], default="val", help="scenes of --data (default: val)")
     val.add_argument("--scenes", type=int, default=None, help="validate on at most this many scenes (default: all)")
     val.add_argument("--json", default=None, help="also write the figures, checkpoint and config to this file")
+    _choice_margin_option(val, "the checkpoint's")
     _threads_option(val)
     val.set_defaults(func=_cmd_selector_validate)
     pic = sel_sub.add_parser(

@@ -5,7 +5,9 @@
   (features at full resolution), 3 input views, 8^3 x 16 crops, the view-consistency loss
   (a second input set per scene: AUC and selection up on held-out objects, BENCHMARKS), and
   half the training scenes mirrored (selection 0.821 -> 0.893 on the validation objects,
-  0.817 -> 0.883 on the test objects; BENCHMARKS);
+  0.817 -> 0.883 on the test objects; BENCHMARKS), and choices among behaviors within 0.01 of
+  the top by training success (view invariance 0.856 -> 0.928 on validation objects at the
+  same selection; BENCHMARKS);
   ~7 training samples/s on 2 cores, so the best validation of 6000 steps of batch 2 comes
   within the 30-minute limit.
 * ``paper``: the authors' numbers (SPEC section 4): 64^3 memory over 1 m, a 32^3 feature grid,
@@ -134,6 +136,11 @@ class TrainConfig:
     """Validate on at most this many held-out scenes (default: all)."""
     val_fraction: float = 0.25
     """Share of the objects held out for validation when the data has no split of its own."""
+    choice_margin: float = 0.0
+    """The choice among near-equal behaviors (validation, inference): of the behaviors whose
+    predicted success is within this of the highest, the one most successful on the training
+    data, then the first in the library (:func:`vbes.selector.metrics.choose`); 0: the argmax
+    (the paper)."""
     best_metric: Literal["selection", "auc", "loss"] = "selection"
     """Validation figure that picks best.pt (selection success; loss when there are no labels)."""
     checkpoint_every: int = 250
@@ -160,6 +167,8 @@ class TrainConfig:
         ema = self.ema_decay
         require(ema is None or 0 < ema < 1, "ema_decay", "a decay in (0, 1)", ema)
         require(self.mirror in ("off", "on", "auto"), "mirror", "off, on or auto", self.mirror)
+        margin = self.choice_margin
+        require(0 <= margin < 1, "choice_margin", "a probability margin in [0, 1)", margin)
         require(self.crop_jitter >= 0, "crop_jitter", "a std >= 0 (metres)", self.crop_jitter)
         require(self.steps >= 1, "steps", "an integer >= 1", self.steps)
         for name in ("val_every", "checkpoint_every", "log_every"):
@@ -237,6 +246,7 @@ def small() -> TrainConfig:
         LossConfig(consistency=1.0),
         input_views=3,
         mirror="auto",
+        choice_margin=0.01,
         target_views=8,
         steps=6000,
         time_limit_min=30.0,

@@ -380,6 +380,29 @@ def mirror_item(item: dict[str, Any], y0: float, perm: Sequence[int]) -> dict[st
     return out
 
 
+def label_table(source: SceneSource) -> tuple[np.ndarray, np.ndarray]:
+    """Labels and label masks ``[N, B]`` of every item of ``source``, read from the stores'
+    tables without loading views where the source has them (scene stores, subsets, concats)."""
+    if isinstance(source, Subset):
+        labels, mask = label_table(source.source)
+        return labels[source.indices], mask[source.indices]
+    if isinstance(source, Concat):
+        parts = [label_table(s) for s in source.sources]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+    if hasattr(source, "labels") and hasattr(source, "label_mask"):
+        return np.asarray(source.labels, dtype=np.float32), np.asarray(source.label_mask, dtype=np.float32)
+    items = [source[i] for i in range(len(source))]
+    return np.stack([it["labels"] for it in items]), np.stack([it["label_mask"] for it in items])
+
+
+def behavior_prior(source: SceneSource) -> list[float]:
+    """Each behavior's success rate over the items where it was tried (0 where never)."""
+    labels, mask = label_table(source)
+    tried = mask.sum(0)
+    rate = np.divide((labels * mask).sum(0), tried, out=np.zeros(labels.shape[1]), where=tried > 0)
+    return [float(v) for v in rate]
+
+
 def set_epoch(source: SceneSource, epoch: int) -> None:
     """Let a store draw other views for its items (``SceneDataset.set_epoch``), through subsets."""
     inner = source.source if isinstance(source, Subset) else source

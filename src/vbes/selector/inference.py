@@ -4,6 +4,9 @@ every behavior ranked by predicted success probability.
     selector = Selector.load("runs/selector/best.pt", library="grasp-30")
     pred = selector.predict(env.unwrapped.render_views())
     pred.best, pred.ranking[:3], pred.box_center, pred.latency_ms
+
+``pred.best`` is the chosen behavior: the most probable one, or (``choice_margin`` > 0) of those
+within the margin of it, the one most successful on the training data.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from vbes.perception.detector import Boxes, box_from_depth, decode, refine_with_
 from vbes.selector.checkpoint import load_net
 from vbes.selector.config import TrainConfig
 from vbes.selector.data import check_views, view_batch, views_from_list
+from vbes.selector.metrics import choose
 from vbes.selector.model import SelectorNet
 
 BoxSource = Literal["detector", "detector+depth", "depth"]
@@ -38,10 +42,12 @@ class Prediction:
     detections: Boxes | None
     """All boxes of the learned detector (when it ran), best first."""
     latency_ms: float
+    choice: str
+    """The behavior to run (:func:`vbes.selector.metrics.choose` on the probabilities)."""
 
     @property
     def best(self) -> str:
-        return self.ranking[0][0]
+        return self.choice
 
 
 def _library_names(library: Any) -> tuple[list[str] | None, str | None]:
@@ -63,11 +69,17 @@ class Selector:
         self.net, self.config, self.library = net.eval(), config, library
 
     @classmethod
-    def load(cls, path: Path | str, library: Any = None, device: str = "cpu") -> Selector:
+    def load(
+        cls, path: Path | str, library: Any = None, device: str = "cpu", choice_margin: float | None = None
+    ) -> Selector:
         """Load a checkpoint onto ``device``; with ``library`` (a name, a LibrarySpec or behavior
-        names), refuse a checkpoint trained for another library."""
+        names), refuse a checkpoint trained for another library. ``choice_margin`` overrides the
+        checkpoint's (0: the argmax)."""
         names, name = _library_names(library)
         net, config, payload = load_net(Path(path), names, name)
+        if choice_margin is not None:
+            config = replace(config, choice_margin=choice_margin)
+            config.validate()
         return cls(net.to(replace(config, device=device).torch_device()), config, payload["library"]["name"])
 
     @property
@@ -123,8 +135,10 @@ class Selector:
         probs = torch.sigmoid(self.net.score(scene, at))[0].cpu()
         order = torch.argsort(probs, descending=True).tolist()
         ranking = [(self.behaviors[i], float(probs[i])) for i in order]
+        chosen = int(choose(probs.numpy()[None], self.net.behavior_prior, self.config.choice_margin)[0])
         latency = 1000.0 * (time.perf_counter() - start)
-        return Prediction(ranking, np.asarray(center), np.asarray(half), source, detections, latency)
+        box = (np.asarray(center), np.asarray(half))
+        return Prediction(ranking, *box, source, detections, latency, self.behaviors[chosen])
 
     @property
     def _table_z(self) -> float:

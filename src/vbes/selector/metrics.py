@@ -21,16 +21,44 @@ def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float | None:
     return float((ranks[labels].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
-def selection(probs: np.ndarray, labels: np.ndarray, mask: np.ndarray, behaviors: list[str]) -> dict[str, Any]:
-    """On the scenes where every behavior was tried: the stored success of the argmax behavior
-    (selection), of the best behavior per scene (oracle), of the single behavior best on these
-    scenes (best single) and of a uniformly random behavior (random, in expectation)."""
+def choose(probs: np.ndarray, prior: np.ndarray | None = None, margin: float = 0.0) -> np.ndarray:
+    """The behavior chosen per row of ``probs [N, B]``: among the behaviors whose probability is
+    within ``margin`` of the row's highest, the first in a fixed order, by ``prior [B]`` (the
+    success rate on the training data) and then library order. Many behaviors are equivalent on
+    one object, and the argmax among near-equal probabilities flips with the views; a fixed
+    preference among them does not (ties broken by probability would flip again). Without a
+    prior, or with margin 0: the argmax."""
+    p = np.asarray(probs, dtype=np.float64)
+    if prior is None or margin <= 0:
+        return p.argmax(1)
+    prior = np.asarray(prior, dtype=np.float64)
+    if prior.shape != p.shape[1:]:
+        raise ValueError(f"prior: expected {p.shape[1]} values (one per behavior), got shape {prior.shape}")
+    order = np.lexsort((np.arange(len(prior)), -prior))  # most preferred first
+    preference = np.empty(len(prior))
+    preference[order] = np.arange(len(prior), 0, -1)
+    near = p >= p.max(1, keepdims=True) - margin
+    return np.where(near, preference[None], 0.0).argmax(1)
+
+
+def selection(
+    probs: np.ndarray,
+    labels: np.ndarray,
+    mask: np.ndarray,
+    behaviors: list[str],
+    prior: np.ndarray | None = None,
+    margin: float = 0.0,
+) -> dict[str, Any]:
+    """On the scenes where every behavior was tried: the stored success of the chosen behavior
+    (selection; :func:`choose` with ``prior`` and ``margin``), of the best behavior per scene
+    (oracle), of the single behavior best on these scenes (best single) and of a uniformly
+    random behavior (random, in expectation)."""
     full = np.all(np.asarray(mask) > 0.5, axis=1)
     n = int(full.sum())
     if n == 0:
         return {"scenes": 0}
     p, y = np.asarray(probs)[full], np.asarray(labels)[full] > 0.5
-    chosen = y[np.arange(n), p.argmax(1)]
+    chosen = y[np.arange(n), choose(p, prior, margin)]
     per_behavior = y.mean(0)
     best = int(per_behavior.argmax())
     oracle = float(y.any(1).mean())

@@ -85,6 +85,9 @@ class SelectorNet(nn.Module):
     def __init__(self, config: ModelConfig, behaviors: list[str]):
         super().__init__()
         self.config = config
+        self.behavior_prior: list[float] | None = None
+        """Success rate of each behavior on the training data (set by training, kept in the
+        checkpoint beside the weights): the preference among near-equal choices."""
         self.memory = config.grid.voxel_grid(config.table_top_center)
         """The scene box (also where the classical box from depth is searched)."""
         if config.features == "crops2d":

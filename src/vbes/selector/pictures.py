@@ -15,6 +15,7 @@ from vbes.files import atomic_write_bytes
 from vbes.perception.geometry import VoxelGrid
 from vbes.selector.config import TrainConfig
 from vbes.selector.data import collate, to_batch
+from vbes.selector.metrics import choose
 from vbes.selector.model import SelectorNet
 
 
@@ -85,13 +86,14 @@ def scene_picture(net: SelectorNet, config: TrainConfig, item: dict[str, Any], s
         colors = [
             "0.6" if m < 0.5 else ("tab:green" if y > 0.5 else "tab:red") for y, m in zip(labels, mask, strict=True)
         ]
+    pick = int(choose(np.asarray(probs)[None], net.behavior_prior, config.choice_margin)[0])
     ax.bar(range(len(probs)), probs, color=colors)
     ax.axhline(0.5, color="k", linewidth=0.5)
     ax.set_xticks(range(len(probs)), net.behaviors, rotation=90, fontsize=6)
     ax.set_ylim(0, 1)
     ax.set_ylabel("predicted success")
     ax.set_title(
-        f"behavior scores (green: succeeded, red: failed, grey: not tried); pick: {net.behaviors[int(probs.argmax())]}",
+        f"behavior scores (green: succeeded, red: failed, grey: not tried); pick: {net.behaviors[pick]}",
         fontsize=8,
     )
     fig.suptitle(f"scene {item.get('scene', '?')}: {item.get('category', '?')} {item.get('object', '')}", fontsize=10)

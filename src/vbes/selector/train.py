@@ -35,7 +35,7 @@ from vbes.selector.checkpoint import (
     save_checkpoint,
 )
 from vbes.selector.config import TrainConfig
-from vbes.selector.data import DataSplits, collate, mirror_item, set_epoch, to_batch
+from vbes.selector.data import DataSplits, behavior_prior, collate, mirror_item, set_epoch, to_batch
 from vbes.selector.model import SelectorNet, losses
 from vbes.selector.validate import headline, validate
 
@@ -99,6 +99,8 @@ class _Run:
                 print(f"new keys for {len(added)} behaviors: {', '.join(added)}")
         self.net.to(self.device)
         self.mirror = _mirror(config, data)
+        if config.use_labels:
+            self.net.behavior_prior = behavior_prior(data.train)
         self.ema = None
         if config.ema_decay is not None:
             self.ema = AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))

@@ -20,7 +20,7 @@ from vbes.perception.grnn import SceneFeatures
 from vbes.perception.heads import occupancy_iou
 from vbes.selector.config import TrainConfig
 from vbes.selector.data import SceneBatch, SceneSource, collate, to_batch, view_batch
-from vbes.selector.metrics import average_precision, roc_auc, selection
+from vbes.selector.metrics import average_precision, choose, roc_auc, selection
 from vbes.selector.model import SelectorNet, losses
 
 DETECTION_IOU = 0.25
@@ -80,9 +80,10 @@ def _boxes(net: SelectorNet, out: Any, batch: SceneBatch, sums: dict, detections
 @torch.no_grad()
 def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: int | None = None) -> dict[str, Any]:
     """Loss terms, ROC-AUC, selection success (GT, detected, detected + depth-refined and depth
-    boxes) against oracle /
-    best single / random, detector IoU and AP@0.25, occupancy IoU, view L2, view invariance
-    (the same top behavior from a disjoint set of views; and the same stored outcome of it)."""
+    boxes) against oracle / best single / random, detector IoU and AP@0.25, occupancy IoU, view
+    L2, view invariance (the same choice from a disjoint set of views; and the same stored
+    outcome of it). Choices follow ``config.choice_margin`` and the net's prior; selection and
+    view invariance of the plain argmax are reported beside them."""
     was_training = net.training
     device = next(net.parameters()).device
     net.eval()
@@ -90,7 +91,12 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
     step = max(config.batch_size, 4)
     sums: dict[str, list[float]] = defaultdict(list)
     probs: dict[str, list[np.ndarray]] = defaultdict(list)
-    labels, masks, same, same_outcome, categories = [], [], [], [], []
+    labels, masks, same, same_argmax, same_outcome, categories = [], [], [], [], [], []
+    prior = net.behavior_prior
+
+    def rule(p: np.ndarray) -> np.ndarray:
+        return choose(p, prior, config.choice_margin)
+
     detections: dict[str, list] = {"scores": [], "hits": []}
     for start in range(0, n, step):
         collated = collate([data[i] for i in range(start, min(n, start + step))])
@@ -112,14 +118,15 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
             probs[source].append(torch.sigmoid(net.score(scene, at)).cpu().numpy())
         other = _other_views(collated, batch, config.input_views, rng)
         if other is not None:
-            again = net.score(net.encode(other), gt_c)
-            first, second = out.logits.argmax(1), again.argmax(1)
+            again = torch.sigmoid(net.score(net.encode(other), gt_c)).cpu().numpy()
+            first, second = rule(probs["gt"][-1]), rule(again)
             same += (second == first).tolist()
+            same_argmax += (again.argmax(1) == probs["gt"][-1].argmax(1)).tolist()
             if batch.labels is not None and batch.label_mask is not None:
-                rows = torch.arange(len(first), device=first.device)
-                tried = (batch.label_mask[rows, first] > 0.5) & (batch.label_mask[rows, second] > 0.5)
-                agree = (batch.labels[rows, first] > 0.5) == (batch.labels[rows, second] > 0.5)
-                same_outcome += agree[tried].tolist()
+                y, m = batch.labels.cpu().numpy() > 0.5, batch.label_mask.cpu().numpy() > 0.5
+                rows = np.arange(len(first))
+                tried = m[rows, first] & m[rows, second]
+                same_outcome += (y[rows, first] == y[rows, second])[tried].tolist()
         if batch.labels is not None and batch.label_mask is not None:
             labels.append(batch.labels.cpu().numpy())
             masks.append(batch.label_mask.cpu().numpy())
@@ -129,31 +136,35 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
     if detections["scores"]:
         result["detector_ap25"] = average_precision(np.array(detections["scores"]), np.array(detections["hits"]), n)
     result["view_invariance"] = float(np.mean(same)) if same else None
+    result["view_invariance_argmax"] = float(np.mean(same_argmax)) if same_argmax else None
     # the same stored outcome of the two choices: many behaviors are equivalent on one object
     result["view_invariance_outcome"] = float(np.mean(same_outcome)) if same_outcome else None
     if labels:
         y, m = np.concatenate(labels), np.concatenate(masks)
         p = np.concatenate(probs["gt"])
         result["auc"] = roc_auc(p[m > 0.5], y[m > 0.5])
-        sel = selection(p, y, m, net.behaviors)
+        sel = selection(p, y, m, net.behaviors, prior, config.choice_margin)
         result["selection_scenes"] = sel.pop("scenes")
         result.update(sel)
-        result["selection_by_category"] = _by_category(p, y, m, np.asarray(categories), net.behaviors)
+        result["selection_argmax"] = selection(p, y, m, net.behaviors).get("selection")
+        result["selection_by_category"] = _by_category(
+            p, y, m, np.asarray(categories), net.behaviors, prior=prior, margin=config.choice_margin
+        )
         for source in ("detected", "refined", "depth_box"):
             if not probs[source]:
                 continue
-            alt = selection(np.concatenate(probs[source]), y, m, net.behaviors)
+            alt = selection(np.concatenate(probs[source]), y, m, net.behaviors, prior, config.choice_margin)
             result[f"selection_{source}"] = alt.get("selection")
     return result
 
 
-def _by_category(p: np.ndarray, y: np.ndarray, m: np.ndarray, categories: np.ndarray, behaviors: list[str]):
+def _by_category(p: np.ndarray, y: np.ndarray, m: np.ndarray, categories: np.ndarray, behaviors: list[str], **rule):
     """Selection and oracle per object category (where the selector fails), on the scenes
-    with every behavior tried."""
+    with every behavior tried (``rule``: the prior and margin of the choice)."""
     out = {}
     for c in sorted(set(categories.tolist())):
         rows = categories == c
-        sel = selection(p[rows], y[rows], m[rows], behaviors)
+        sel = selection(p[rows], y[rows], m[rows], behaviors, **rule)
         if sel["scenes"]:
             out[c] = {"scenes": sel["scenes"], "selection": sel["selection"], "oracle": sel["oracle"]}
     return out
