@@ -614,6 +614,7 @@ def test_presets_have_the_documented_shapes():
     assert paper.model.view.planes == 32 and paper.model.view.size == (64, 64) and paper.steps == 40_000
     assert paper.device == "cuda" and paper.choice_margin == 0.0  # the paper's argmax
     assert preset("small").choice_margin == 0.01 and preset("tiny").choice_margin == 0.0
+    assert preset("small").best_metric == "auc" and paper.best_metric == "selection"
     for name in ("tiny", "small", "paper"):
         p = replace(preset(name), device="cpu")
         p.validate()

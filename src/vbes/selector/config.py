@@ -7,7 +7,9 @@
   half the training scenes mirrored (selection 0.821 -> 0.893 on the validation objects,
   0.817 -> 0.883 on the test objects; BENCHMARKS), and choices among behaviors within 0.01 of
   the top by training success (view invariance 0.856 -> 0.928 on validation objects at the
-  same selection; BENCHMARKS);
+  same selection; BENCHMARKS); best.pt by validation AUC, which ranks 1,800 labelled pairs
+  where selection counts 60 choices (on the test objects of three 36-object seeds: 0.883
+  against 0.828 for best.pt by selection, whose pick moved to steps 500-1,500; BENCHMARKS);
   ~7 training samples/s on 2 cores, so the best validation of 6000 steps of batch 2 comes
   within the 30-minute limit.
 * ``paper``: the authors' numbers (SPEC section 4): 64^3 memory over 1 m, a 32^3 feature grid,
@@ -247,6 +249,7 @@ def small() -> TrainConfig:
         input_views=3,
         mirror="auto",
         choice_margin=0.01,
+        best_metric="auc",
         target_views=8,
         steps=6000,
         time_limit_min=30.0,
