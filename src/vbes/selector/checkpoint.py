@@ -7,6 +7,7 @@ whose ``checkpoint.pt`` also carries ``raw_model`` and ``ema_updates`` to resume
 from __future__ import annotations
 
 import io
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -76,14 +77,17 @@ def check_library(payload: dict[str, Any], behaviors: list[str], library: str, p
 
 
 def load_net(
-    path: Path, behaviors: list[str] | None = None, library: str | None = None
+    path: Path, behaviors: list[str] | None = None, library: str | None = None, choice_margin: float | None = None
 ) -> tuple[SelectorNet, TrainConfig, dict]:
     """The network of a checkpoint (eval mode), its config and the payload; with ``behaviors``,
-    refuses a checkpoint of another library."""
+    refuses a checkpoint of another library; ``choice_margin`` overrides the config's."""
     payload = load_checkpoint(path)
     if behaviors is not None:
         check_library(payload, behaviors, library or "?", Path(path))
     config = checkpoint_config(payload, Path(path))
+    if choice_margin is not None:
+        config = replace(config, choice_margin=choice_margin)
+        config.validate()
     net = SelectorNet(config.model, list(payload["library"]["behaviors"]))
     net.load_state_dict(payload["model"])
     net.behavior_prior = _prior(payload, net.behaviors, Path(path))

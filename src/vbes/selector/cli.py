@@ -5,7 +5,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -177,10 +176,7 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
 
     _threads(args)
     path = Path(args.checkpoint)
-    net, config, payload = load_net(path)
-    if args.choice_margin is not None:
-        config = dataclasses.replace(config, choice_margin=args.choice_margin)
-        config.validate()
+    net, config, payload = load_net(path, choice_margin=args.choice_margin)
     data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False)
     check_library(payload, data.behaviors, data.library, path)
     source = data.val if args.split == "val" else data.train
