@@ -376,6 +376,38 @@ def test_the_moving_average_is_what_validation_and_best_pt_see(scenes, tmp_path)
             torch.testing.assert_close(v, two[key][k], rtol=1e-5, atol=1e-7, msg=f"{key}.{k}")
 
 
+def test_weight_averaging_serves_the_mean_of_the_weights_at_each_validation_since_swa_from(scenes, tmp_path):
+    """With validations at steps 1..4 and ``swa_from=2``, checkpoint.pt and best.pt serve the
+    mean of the raw weights of steps 2, 3 and 4 (each from a run stopped there), step 1 is
+    validated raw, and a run resumed at step 3 ends with the same mean."""
+    config = tiny(steps=4, val_every=1, checkpoint_every=1, swa_from=2)
+    raw = {}
+    for n in (1, 2, 3):
+        train_selector(tiny(steps=n, val_every=1, checkpoint_every=1), scenes, tmp_path / f"raw{n}", progress=False)
+        raw[n] = load_checkpoint(tmp_path / f"raw{n}" / "checkpoint.pt")["model"]
+    summary = train_selector(config, scenes, tmp_path / "swa", progress=False)
+    four = load_checkpoint(tmp_path / "swa" / "checkpoint.pt")
+    raw[4] = four["raw_model"]
+    history = json.loads((tmp_path / "swa" / "history.json").read_text())
+    assert four["ema_updates"] == 3 and [h.get("averaged") for h in history] == [None, 1, 2, 3]
+    for k, avg in four["model"].items():
+        torch.testing.assert_close(avg, (raw[2][k] + raw[3][k] + raw[4][k]) / 3, rtol=1e-5, atol=1e-7, msg=k)
+    name = "grnn.encoder.out.weight"
+    assert not torch.allclose(four["model"][name], raw[4][name])
+    best = load_checkpoint(tmp_path / "swa" / "best.pt")
+    assert best["step"] == 4 and summary["best"]["step"] == 4
+    torch.testing.assert_close(best["model"][name], four["model"][name], rtol=0, atol=0)
+    train_selector(replace(config, steps=3), scenes, tmp_path / "resumed", progress=False)
+    train_selector(config, scenes, tmp_path / "resumed", progress=False)
+    resumed = load_checkpoint(tmp_path / "resumed" / "checkpoint.pt")
+    for k, v in resumed["model"].items():
+        torch.testing.assert_close(v, four["model"][k], rtol=1e-5, atol=1e-7, msg=k)
+    with pytest.raises(ConfigError, match="swa_from: expected a step >= 1"):
+        tiny(swa_from=0).validate()
+    with pytest.raises(ConfigError, match="swa_from: expected None with ema_decay set"):
+        tiny(swa_from=2, ema_decay=0.9).validate()
+
+
 def test_pretraining_needs_no_labels_and_leaves_the_keys_alone(scenes, tmp_path):
     from vbes.selector.simdata import SimScenes
 

@@ -39,6 +39,7 @@ def _train_config(args: argparse.Namespace):
         "time_limit_min": args.time_limit,
         "lr_schedule": args.lr_schedule,
         "ema_decay": args.ema_decay,
+        "swa_from": args.swa_from,
         "crop_jitter": args.crop_jitter,
         "mirror": args.mirror,
         "choice_margin": args.choice_margin,
@@ -47,6 +48,8 @@ def _train_config(args: argparse.Namespace):
         "device": args.device,
     }
     merged = deep_merge(base, {k: v for k, v in flags.items() if v is not None})
+    if args.swa_from == 0:
+        merged["swa_from"] = None
     if args.choice_loss is not None:
         merged = deep_merge(merged, {"loss": {"choice": args.choice_loss}})
     if getattr(args, "features", None):
@@ -293,6 +296,13 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         default=None,
         help="validate and keep best.pt on a moving average of the weights with this decay per step, "
         "e.g. 0.999 (default: the preset's)",
+    )
+    tr.add_argument(
+        "--swa-from",
+        type=int,
+        default=None,
+        help="from this step on, validate and keep best.pt on the mean of the weights at every "
+        "validation since (stochastic weight averaging); 0: off (default: the preset's)",
     )
     tr.add_argument(
         "--crop-jitter",

@@ -120,6 +120,11 @@ class TrainConfig:
     ema_decay: float | None = None
     """Validate and keep best.pt on an exponential moving average of the weights with this
     decay per step (e.g. 0.999: about the last 1000 steps); None: the raw weights."""
+    swa_from: int | None = None
+    """Stochastic weight averaging: from this step on, validation, best.pt and the ``model`` of
+    checkpoint.pt are the equal-weight mean of the raw weights at every validation since
+    (``torch.optim.swa_utils``), and each validation of the mean replaces best.pt (the product
+    is the latest mean, not a pick among them); None: off."""
     crop_jitter: float = 0.0
     """Std (metres) of Gaussian noise added per axis to each training sample's crop centre
     (the detector still learns the true box): keys that tolerate the detector's centre
@@ -168,6 +173,9 @@ class TrainConfig:
         require(self.lr_schedule in ("constant", "cosine"), "lr_schedule", "constant or cosine", self.lr_schedule)
         ema = self.ema_decay
         require(ema is None or 0 < ema < 1, "ema_decay", "a decay in (0, 1)", ema)
+        swa = self.swa_from
+        require(swa is None or swa >= 1, "swa_from", "a step >= 1", swa)
+        require(swa is None or ema is None, "swa_from", "None with ema_decay set (one average at a time)", swa)
         require(self.mirror in ("off", "on", "auto"), "mirror", "off, on or auto", self.mirror)
         margin = self.choice_margin
         require(0 <= margin < 1, "choice_margin", "a probability margin in [0, 1)", margin)

@@ -6,8 +6,10 @@ a run killed and resumed from ``checkpoint.pt`` continues exactly as an uninterr
 same command again resumes, and a finished run only reports.
 
 With ``ema_decay`` set, validation, ``best.pt`` and the ``model`` of ``checkpoint.pt`` are an
-exponential moving average of the weights (``torch.optim.swa_utils``); ``checkpoint.pt`` also
-keeps the raw training weights to resume from. The learning rate follows ``lr_schedule``, a
+exponential moving average of the weights; with ``swa_from`` set, from that step on they are the
+equal-weight mean of the weights at every validation since (stochastic weight averaging), and
+best.pt is the latest mean. Both use ``torch.optim.swa_utils``; ``checkpoint.pt`` then also keeps
+the raw training weights to resume from. The learning rate follows ``lr_schedule``, a
 function of the step alone, so resuming needs no scheduler state.
 """
 
@@ -101,21 +103,28 @@ class _Run:
         self.mirror = _mirror(config, data)
         if config.use_labels:
             self.net.behavior_prior = behavior_prior(data.train)
-        self.ema = None
+        self.average = None
         if config.ema_decay is not None:
-            self.ema = AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))
-            if resume is not None and "raw_model" in resume:
-                self.ema.module.load_state_dict(resume["model"])
-                self.ema.n_averaged.fill_(resume["ema_updates"])
+            self.average = AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))
+        elif config.swa_from is not None:
+            self.average = AveragedModel(self.net, use_buffers=True)
+        if self.average is not None and resume is not None and "raw_model" in resume:
+            self.average.module.load_state_dict(resume["model"])
+            self.average.n_averaged.fill_(resume["ema_updates"])
         self.optimizer = torch.optim.Adam(self.net.trainable(config.mode), lr=config.lr)
         if resume is not None:
             self.optimizer.load_state_dict(resume["optimizer"])
         self.net.train()
 
     @property
+    def averaged(self) -> int:
+        """How many updates the average has had (0 where there is none)."""
+        return 0 if self.average is None else int(self.average.n_averaged)
+
+    @property
     def served(self) -> SelectorNet:
-        """The weights validation sees and best.pt keeps: the moving average where there is one."""
-        return self.net if self.ema is None else self.ema.module  # type: ignore[return-value]
+        """The weights validation sees and best.pt keeps: the average once it has begun."""
+        return self.net if self.averaged == 0 else self.average.module  # type: ignore[union-attr, return-value]
 
     def _check_resume(self, resume: dict[str, Any]) -> None:
         check_library(resume, self.data.behaviors, self.data.library, self.ckpt_path)
@@ -150,19 +159,24 @@ class _Run:
         self.optimizer.zero_grad(set_to_none=True)
         terms["total"].backward()
         self.optimizer.step()
-        if self.ema is not None:
-            self.ema.update_parameters(self.net)
         self.step += 1
+        if self.config.ema_decay is not None:
+            self.average.update_parameters(self.net)  # type: ignore[union-attr]
         return {k: float(v.detach()) for k, v in terms.items()}
 
     def validate(self, elapsed: float) -> dict[str, Any]:
         """Validate, record, and keep best.pt when the headline figure improved."""
         config = self.config
+        swa = config.swa_from is not None and self.step >= config.swa_from
+        if swa:
+            self.average.update_parameters(self.net)  # type: ignore[union-attr]
         metrics = validate(self.served, self.data.val, config, config.val_scenes)
         metrics.update(step=self.step, elapsed_s=round(elapsed, 1))
+        if swa:
+            metrics["averaged"] = self.averaged
         self.history.append(metrics)
         score = headline(metrics, config.best_metric if config.use_labels else "loss")
-        if self.best is None or score > self.best["score"]:
+        if self.best is None or swa or score > self.best["score"]:
             self.best = {"score": score, "step": self.step, "metrics": metrics}
             save_checkpoint(
                 self.out / "best.pt", config, self.served, self.data.library, step=self.step, metrics=metrics
@@ -171,13 +185,13 @@ class _Run:
         return metrics
 
     def checkpoint(self) -> None:
-        ema = {} if self.ema is None else {"raw_model": self.net.state_dict(), "ema_updates": int(self.ema.n_averaged)}
+        raw = {} if self.average is None else {"raw_model": self.net.state_dict(), "ema_updates": self.averaged}
         save_checkpoint(
             self.ckpt_path,
             self.config,
             self.served,
             self.data.library,
-            **ema,
+            **raw,
             optimizer=self.optimizer.state_dict(),
             step=self.step,
             elapsed_s=self.elapsed,
