@@ -625,6 +625,12 @@ def test_commands_train_predict_picture_and_bench(scenes, tmp_path, capsys):
         assert again[key] == pytest.approx(recorded[key], abs=1e-6), key
     with pytest.raises(ConfigError, match=r"--data .*none: no such scene store"):
         run_cli(["selector", "validate", ckpt, "--data", str(tmp_path / "none")])
+    # every scene of the store: its training and held-out scenes together
+    scored = {}
+    for split in ("train", "val", "all"):
+        assert run_cli(["selector", "validate", ckpt, "--data", "sim:grasp-tiny:4", "--split", split]) == 0
+        scored[split] = int(capsys.readouterr().out.split(") on ")[1].split()[0])
+    assert scored == {"train": 4, "val": 1, "all": 5}
     # a margin over every probability: the training favourite always, from any views
     wide = ["selector", "validate", ckpt, "--data", "sim:grasp-tiny:4", "--choice-margin", "0.999"]
     assert run_cli([*wide, "--json", str(figures)]) == 0

@@ -174,7 +174,7 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     from vbes.evaluation.stats import Rate
     from vbes.files import atomic_write_bytes
     from vbes.selector.checkpoint import check_library, load_net
-    from vbes.selector.data import open_data
+    from vbes.selector.data import Concat, open_data
     from vbes.selector.validate import validate
 
     _threads(args)
@@ -182,10 +182,10 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     net, config, payload = load_net(path, choice_margin=args.choice_margin)
     data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False)
     check_library(payload, data.behaviors, data.library, path)
-    source = data.val if args.split == "val" else data.train
+    source = {"val": data.val, "train": data.train, "all": Concat([data.train, data.val])}[args.split]
     metrics = validate(net, source, config, args.scenes)
     n = metrics.get("selection_scenes") or 0
-    what = "held-out" if args.split == "val" else "training"
+    what = {"val": "held-out", "train": "training", "all": "(all)"}[args.split]
     print(f"{path} (step {payload.get('step')}) on {metrics['scenes']} {what} scenes of {args.data}")
     if config.choice_margin > 0 and net.behavior_prior is not None:
         print(f"  choice: of the behaviors within {config.choice_margin} of the top, the most successful in training")
@@ -394,7 +394,13 @@ def add_commands(sub: Any) -> Any:
     )
     val.add_argument("checkpoint", help="selector checkpoint (best.pt or checkpoint.pt of a run)")
     val.add_argument("--data", required=True, help=DATA_HELP)
-    val.add_argument("--split", choices=["val", "train"], default="val", help="scenes of --data (default: val)")
+    val.add_argument(
+        "--split",
+        choices=["val", "train", "all"],
+        default="val",
+        help="scenes of --data: val (held out), train, or all of them, for a store of objects the checkpoint "
+        "never saw, e.g. another catalogue seed (default: val)",
+    )
     val.add_argument("--scenes", type=int, default=None, help="validate on at most this many scenes (default: all)")
     val.add_argument("--json", default=None, help="also write the figures, checkpoint and config to this file")
     _choice_margin_option(val, "the checkpoint's")
