@@ -13,7 +13,7 @@ import torch
 from vbes.config import ConfigError
 from vbes.perception.detector import box_iou, refine_with_depth
 from vbes.selector.checkpoint import init_from, load_checkpoint, load_net, save_checkpoint
-from vbes.selector.cli import add_bench, add_commands
+from vbes.selector.cli import _train_config, add_bench, add_commands
 from vbes.selector.config import preset
 from vbes.selector.data import (
     DataSplits,
@@ -653,6 +653,13 @@ def test_presets_have_the_documented_shapes():
     assert paper.device == "cuda" and paper.choice_margin == 0.0  # the paper's argmax
     assert preset("small").choice_margin == 0.01 and preset("tiny").choice_margin == 0.0
     assert preset("small").best_metric == "auc" and paper.best_metric == "selection"
+    assert preset("small").swa_from == 2500 and paper.swa_from is None and preset("tiny").swa_from is None
+    parser = argparse.ArgumentParser(prog="vbes")
+    add_commands(parser.add_subparsers(dest="command", required=True))
+    train = ["train", "selector", "--data", "sim:grasp-tiny", "--out", "x"]
+    assert _train_config(parser.parse_args(train)).swa_from == 2500
+    assert _train_config(parser.parse_args([*train, "--swa-from", "0"])).swa_from is None
+    assert _train_config(parser.parse_args([*train, "--swa-from", "4000"])).swa_from == 4000
     for name in ("tiny", "small", "paper"):
         p = replace(preset(name), device="cpu")
         p.validate()

@@ -9,7 +9,9 @@
   the top by training success (view invariance 0.856 -> 0.928 on validation objects at the
   same selection; BENCHMARKS); best.pt by validation AUC, which ranks 1,800 labelled pairs
   where selection counts 60 choices (on the test objects of three 36-object seeds: 0.883
-  against 0.828 for best.pt by selection, whose pick moved to steps 500-1,500; BENCHMARKS);
+  against 0.828 for best.pt by selection, whose pick moved to steps 500-1,500; BENCHMARKS)
+  until step 2,500, and from there the mean of the weights at every validation (on 240 scenes
+  of 30 unseen objects 0.767 against 0.742 for best.pt by AUC, three seeds; BENCHMARKS);
   ~7 training samples/s on 2 cores, so the best validation of 6000 steps of batch 2 comes
   within the 30-minute limit.
 * ``paper``: the authors' numbers (SPEC section 4): 64^3 memory over 1 m, a 32^3 feature grid,
@@ -258,6 +260,7 @@ def small() -> TrainConfig:
         mirror="auto",
         choice_margin=0.01,
         best_metric="auc",
+        swa_from=2500,
         target_views=8,
         steps=6000,
         time_limit_min=30.0,
