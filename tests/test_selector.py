@@ -631,6 +631,10 @@ def test_commands_train_predict_picture_and_bench(scenes, tmp_path, capsys):
         assert run_cli(["selector", "validate", ckpt, "--data", "sim:grasp-tiny:4", "--split", split]) == 0
         scored[split] = int(capsys.readouterr().out.split(") on ")[1].split()[0])
     assert scored == {"train": 4, "val": 1, "all": 5}
+    one = ["selector", "validate", ckpt, "--data", "sim:grasp-tiny:4", "--json", str(figures), "--input-views"]
+    assert run_cli([*one, "1"]) == 0 and json.loads(figures.read_text())["config"]["input_views"] == 1
+    with pytest.raises(ConfigError, match=r"^input_views: expected an integer >= 1, got 0$"):
+        run_cli([*one, "0"])
     # a margin over every probability: the training favourite always, from any views
     wide = ["selector", "validate", ckpt, "--data", "sim:grasp-tiny:4", "--choice-margin", "0.999"]
     assert run_cli([*wide, "--json", str(figures)]) == 0

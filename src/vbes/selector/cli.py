@@ -170,6 +170,8 @@ VALIDATE_FIGURES = (
 
 
 def _cmd_selector_validate(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from vbes.config import to_dict
     from vbes.evaluation.stats import Rate
     from vbes.files import atomic_write_bytes
@@ -180,6 +182,9 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     _threads(args)
     path = Path(args.checkpoint)
     net, config, payload = load_net(path, choice_margin=args.choice_margin)
+    if args.input_views is not None:
+        config = replace(config, input_views=args.input_views)
+        config.validate()
     data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False)
     check_library(payload, data.behaviors, data.library, path)
     source = {"val": data.val, "train": data.train, "all": Concat([data.train, data.val])}[args.split]
@@ -402,6 +407,12 @@ def add_commands(sub: Any) -> Any:
         "never saw, e.g. another catalogue seed (default: val)",
     )
     val.add_argument("--scenes", type=int, default=None, help="validate on at most this many scenes (default: all)")
+    val.add_argument(
+        "--input-views",
+        type=int,
+        default=None,
+        help="views lifted per scene, and per draw of the view-invariance check (default: the checkpoint's)",
+    )
     val.add_argument("--json", default=None, help="also write the figures, checkpoint and config to this file")
     _choice_margin_option(val, "the checkpoint's")
     _threads_option(val)
