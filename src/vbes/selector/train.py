@@ -165,7 +165,8 @@ class _Run:
         return {k: float(v.detach()) for k, v in terms.items()}
 
     def validate(self, elapsed: float) -> dict[str, Any]:
-        """Validate, record, and keep best.pt when the headline figure improved."""
+        """Validate (averaging first, from ``swa_from`` on), record, and keep best.pt when the
+        headline figure improved or the weights are a new mean."""
         config = self.config
         swa = config.swa_from is not None and self.step >= config.swa_from
         if swa:
