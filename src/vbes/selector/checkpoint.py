@@ -77,16 +77,18 @@ def check_library(payload: dict[str, Any], behaviors: list[str], library: str, p
 
 
 def load_net(
-    path: Path, behaviors: list[str] | None = None, library: str | None = None, choice_margin: float | None = None
+    path: Path, behaviors: list[str] | None = None, library: str | None = None, **overrides: Any
 ) -> tuple[SelectorNet, TrainConfig, dict]:
     """The network of a checkpoint (eval mode), its config and the payload; with ``behaviors``,
-    refuses a checkpoint of another library; ``choice_margin`` overrides the config's."""
+    refuses a checkpoint of another library; ``overrides`` (e.g. ``choice_margin``,
+    ``input_views``) replace the config's fields where not None, checked like the config."""
     payload = load_checkpoint(path)
     if behaviors is not None:
         check_library(payload, behaviors, library or "?", Path(path))
     config = checkpoint_config(payload, Path(path))
-    if choice_margin is not None:
-        config = replace(config, choice_margin=choice_margin)
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if given:
+        config = replace(config, **given)
         config.validate()
     net = SelectorNet(config.model, list(payload["library"]["behaviors"]))
     net.load_state_dict(payload["model"])

@@ -170,8 +170,6 @@ VALIDATE_FIGURES = (
 
 
 def _cmd_selector_validate(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     from vbes.config import to_dict
     from vbes.evaluation.stats import Rate
     from vbes.files import atomic_write_bytes
@@ -181,10 +179,7 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
 
     _threads(args)
     path = Path(args.checkpoint)
-    net, config, payload = load_net(path, choice_margin=args.choice_margin)
-    if args.input_views is not None:
-        config = replace(config, input_views=args.input_views)
-        config.validate()
+    net, config, payload = load_net(path, choice_margin=args.choice_margin, input_views=args.input_views)
     data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False)
     check_library(payload, data.behaviors, data.library, path)
     source = {"val": data.val, "train": data.train, "all": Concat([data.train, data.val])}[args.split]

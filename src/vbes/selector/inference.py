@@ -76,7 +76,7 @@ class Selector:
         names), refuse a checkpoint trained for another library. ``choice_margin`` overrides the
         checkpoint's (0: the argmax)."""
         names, name = _library_names(library)
-        net, config, payload = load_net(Path(path), names, name, choice_margin)
+        net, config, payload = load_net(Path(path), names, name, choice_margin=choice_margin)
         return cls(net.to(replace(config, device=device).torch_device()), config, payload["library"]["name"])
 
     @property
