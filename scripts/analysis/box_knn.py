@@ -1,0 +1,45 @@
+"""How far does the object's box alone go? A k-nearest-neighbour selector on the GT box's
+half extents (world axes), scored like `vbes selector validate` on stores where every
+behavior was tried. An analysis, not a baseline: it reads labels straight from the stores.
+
+    python scripts/analysis/box_knn.py TRAIN_STORE[,TRAIN_STORE...] EVAL_STORE[:SPLIT][,...]
+"""
+
+import sys
+
+import numpy as np
+import zarr
+
+
+def load(path: str, split: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Half extents [S,3], categories [S] and success [S,N] of the committed scenes."""
+    g = zarr.open_group(path, mode="r")
+    attrs, scenes, trials = g.attrs["vbes_data"], g["scenes"], g["trials"]
+    keep = scenes["committed"][:].astype(bool)
+    if split is not None:
+        keep &= np.array([attrs["splits"][i] == split for i in scenes["split"][:]])
+    success = np.zeros((int(keep.sum()), len(attrs["behaviors"])))
+    behavior, won = trials["behavior"][:][keep], trials["success"][:][keep]
+    for i in range(len(success)):
+        success[i, behavior[i]] = won[i]
+    categories = np.array(attrs["categories"])[scenes["category"][:][keep]]
+    return scenes["box_half_extents"][:][keep], categories, success
+
+
+def main(train: str, evaluate: str) -> None:
+    parts = [load(p, "train") for p in train.split(",")]
+    x_train = np.concatenate([p[0] for p in parts])
+    y_train = np.concatenate([p[2] for p in parts])
+    for spec in evaluate.split(","):
+        path, _, split = spec.partition(":")
+        x, cats, y = load(path, split or None)
+        dist = ((x[:, None, :] - x_train[None]) ** 2).sum(-1)
+        for k in (1, 3, 5, 10):
+            pred = y_train[np.argsort(dist, 1)[:, :k]].mean(1) + 1e-6 * y_train.mean(0)
+            won = y[np.arange(len(y)), pred.argmax(1)]
+            per = " ".join(f"{c} {won[cats == c].sum():.0f}/{y[cats == c].max(1).sum():.0f}" for c in sorted(set(cats)))
+            print(f"{spec} k={k}: selection {won.mean():.3f} oracle {y.max(1).mean():.3f} ({len(y)} scenes) | {per}")
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:3])

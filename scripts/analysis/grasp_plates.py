@@ -1,0 +1,47 @@
+"""Why plates are the grasp selector's largest miss: per plate instance of each store, its
+procedural parameters (scaled to the drawn size, metres) and the share of top and of side
+grasps that succeeded on its scenes, so a reader can see whether the test plates behave like
+the training ones. An analysis of stored labels; it regenerates each plate's parameters from
+the catalogue seed (`vbes.objects.families`).
+
+    python scripts/analysis/grasp_plates.py STORE [STORE ...]
+"""
+
+import sys
+from collections import defaultdict
+
+import numpy as np
+import zarr
+
+from vbes.objects.catalogue import _instance_rng
+from vbes.objects.families import FAMILIES
+
+SIZES = ("radius", "rim_height", "thickness", "foot_height")
+
+
+def plates(path: str) -> dict[str, list[list[float]]]:
+    """Object name -> one row per scene: scale, scaled sizes, well fraction, top, side success."""
+    g = zarr.open_group(path, mode="r")
+    attrs, scenes, trials = g.attrs["vbes_data"], g["scenes"], g["trials"]
+    names, seed = attrs["objects"], attrs["catalogue"]["seed"]
+    top = np.array([b.startswith("top") for b in attrs["behaviors"]])
+    behavior, success = trials["behavior"][:], trials["success"][:]
+    out: dict[str, list[list[float]]] = defaultdict(list)
+    for i, (obj, scale) in enumerate(zip(scenes["object"][:], scenes["scale"][:], strict=True)):
+        name = names[obj]
+        if not name.startswith("plate-"):
+            continue
+        _, params = FAMILIES["plate"].generate(_instance_rng(seed, "plate", int(name.rsplit("-", 1)[1])))
+        won = np.zeros(len(top))
+        won[behavior[i]] = success[i]
+        sizes = [params[k] * float(scale) for k in SIZES]
+        out[name].append([float(scale), *sizes, params["well_fraction"], won[top].mean(), won[~top].mean()])
+    return out
+
+
+if __name__ == "__main__":
+    print("store object scenes | scale " + " ".join(SIZES) + " well_fraction | top side (success share)")
+    for store in sys.argv[1:]:
+        for name, rows in plates(store).items():
+            m = np.mean(rows, 0)
+            print(f"{store} {name} {len(rows)} | " + " ".join(f"{v:.3f}" for v in m[:6]) + f" | {m[6]:.2f} {m[7]:.2f}")
