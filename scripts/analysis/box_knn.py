@@ -1,6 +1,7 @@
 """How far does the object's box alone go? A k-nearest-neighbour selector on the GT box's
-half extents (world axes), scored like `vbes selector validate` on stores where every
-behavior was tried. An analysis, not a baseline: it reads labels straight from the stores.
+half extents (world axes): the behavior with the highest mean success over the k nearest
+training scenes (ties to the one most successful in training), scored by its stored outcome
+on stores where every behavior was tried. An analysis, not a baseline: it reads labels straight from the stores.
 
     python scripts/analysis/box_knn.py TRAIN_STORE[,TRAIN_STORE...] EVAL_STORE[:SPLIT][,...]
 """

@@ -27,11 +27,15 @@ def plates(path: str) -> dict[str, list[list[float]]]:
     top = np.array([b.startswith("top") for b in attrs["behaviors"]])
     behavior, success = trials["behavior"][:], trials["success"][:]
     out: dict[str, list[list[float]]] = defaultdict(list)
+    params_of: dict[str, dict[str, float]] = {}
     for i, (obj, scale) in enumerate(zip(scenes["object"][:], scenes["scale"][:], strict=True)):
         name = names[obj]
         if not name.startswith("plate-"):
             continue
-        _, params = FAMILIES["plate"].generate(_instance_rng(seed, "plate", int(name.rsplit("-", 1)[1])))
+        if name not in params_of:
+            rng = _instance_rng(seed, "plate", int(name.rsplit("-", 1)[1]))
+            params_of[name] = FAMILIES["plate"].generate(rng)[1]
+        params = params_of[name]
         won = np.zeros(len(top))
         won[behavior[i]] = success[i]
         sizes = [params[k] * float(scale) for k in SIZES]
