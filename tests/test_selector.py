@@ -16,10 +16,13 @@ from vbes.selector.checkpoint import init_from, load_checkpoint, load_net, save_
 from vbes.selector.cli import _train_config, add_bench, add_commands
 from vbes.selector.config import preset
 from vbes.selector.data import (
+    Concat,
     DataSplits,
+    Subset,
     ViewBatch,
     behavior_prior,
     collate,
+    object_weights,
     split_by_object,
     to_batch,
     view_batch,
@@ -28,7 +31,7 @@ from vbes.selector.inference import Selector
 from vbes.selector.metrics import average_precision, choose, roc_auc, selection
 from vbes.selector.model import SelectorNet, afford_loss, choice_loss, losses
 from vbes.selector.simdata import SimSceneConfig, sim_splits
-from vbes.selector.train import learning_rate, train_selector
+from vbes.selector.train import _Run, learning_rate, train_selector
 from vbes.selector.validate import validate
 from vbes.sim.render import View
 
@@ -587,6 +590,43 @@ def test_split_by_object_holds_out_whole_objects():
         split_by_object(["a", "a"], 0.5, 0)
 
 
+class _Named:
+    def __init__(self, objects):
+        self.objects = objects
+
+    def __len__(self):
+        return len(self.objects)
+
+
+def test_object_sampling_weighs_every_object_alike_through_subsets_and_concats():
+    data = Subset(Concat([_Named(["a", "a", "a", "b"]), _Named(["c", "a"])]), [0, 1, 2, 3, 4, 5])
+    w = object_weights(data)
+    np.testing.assert_allclose(w, [1 / 12, 1 / 12, 1 / 12, 1 / 3, 1 / 3, 1 / 12])
+    per_object = {o: w[[i for i, n in enumerate(data.objects) if n == o]].sum() for o in "abc"}
+    assert all(math.isclose(v, 1 / 3) for v in per_object.values())
+    assert Subset(data, [3, 0]).objects == ["b", "a"]
+    with pytest.raises(ConfigError, match=r"^sample: objects needs training data that names each scene's object"):
+        object_weights(Subset([{}, {}], [0, 1]))
+    with pytest.raises(ConfigError, match=r"^sample: expected scenes or objects, got 'object'$"):
+        tiny(sample="object").validate()
+
+
+def test_object_sampling_draws_the_rare_objects_scenes_more_often(scenes, tmp_path):
+    n = len(scenes.train)
+    data = replace(scenes, train=Concat([scenes.train, Subset(scenes.train, range(1, n))]))
+    rare = data.train.objects[0]
+    assert data.train.objects.count(rare) == 1 and len(data.train) == 2 * n - 1
+    drawn = {}
+    for sample in ("scenes", "objects"):
+        config = tiny(steps=1, sample=sample)
+        run = _Run(config, data, tmp_path / sample, None)
+        rng = np.random.default_rng(0)
+        picks = rng.choice(len(data.train), 6000, p=run.weights)
+        drawn[sample] = np.mean([data.train.objects[i] == rare for i in picks])
+    assert abs(drawn["scenes"] - 1 / (2 * n - 1)) < 0.015
+    assert abs(drawn["objects"] - 1 / n) < 0.015
+
+
 def run_cli(argv):
     parser = argparse.ArgumentParser(prog="vbes")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -664,6 +704,8 @@ def test_presets_have_the_documented_shapes():
     assert _train_config(parser.parse_args(train)).swa_from == 2500
     assert _train_config(parser.parse_args([*train, "--swa-from", "0"])).swa_from is None
     assert _train_config(parser.parse_args([*train, "--swa-from", "4000"])).swa_from == 4000
+    assert _train_config(parser.parse_args(train)).sample == "scenes"
+    assert _train_config(parser.parse_args([*train, "--sample", "objects"])).sample == "objects"
     for name in ("tiny", "small", "paper"):
         p = replace(preset(name), device="cpu")
         p.validate()

@@ -42,6 +42,7 @@ def _train_config(args: argparse.Namespace):
         "swa_from": args.swa_from,
         "crop_jitter": args.crop_jitter,
         "mirror": args.mirror,
+        "sample": args.sample,
         "choice_margin": args.choice_margin,
         "val_every": args.val_every,
         "seed": args.seed,
@@ -325,6 +326,14 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         help="on: mirror half the training scenes through the table's x-z plane, with the labels of "
         "each behavior's mirror image (refused where the library has none); auto: on where it has "
         "them (default: the preset's; small: auto)",
+    )
+    tr.add_argument(
+        "--sample",
+        choices=["scenes", "objects"],
+        default=None,
+        help="scenes: draw every training scene equally often; objects: every training object "
+        "equally often, then one of its scenes, so objects with fewer scenes weigh as much "
+        "(default: the preset's; scenes)",
     )
     _choice_margin_option(tr, "the preset's")
     tr.add_argument("--seed", type=int, default=None, help="seed (default: 0)")

@@ -136,6 +136,11 @@ class TrainConfig:
     probability 1/2 (views, box, and the labels of each behavior's mirror image; twice the
     objects and poses), refused for a library whose behaviors lack mirror images; auto: on
     where the library has them (grasp-30), off where not (the push libraries)."""
+    sample: Literal["scenes", "objects"] = "scenes"
+    """How training draws its batches: scenes, every training scene equally likely (the paper);
+    objects, every training object equally likely, then one of its scenes, so an object
+    collected with fewer scenes (another catalogue seed, another machine) weighs as much as
+    the others."""
     steps: int = 3000
     time_limit_min: float | None = None
     """Stop (checkpointed, resumable) once training has run this long."""
@@ -179,6 +184,7 @@ class TrainConfig:
         require(swa is None or swa >= 1, "swa_from", "a step >= 1", swa)
         require(swa is None or ema is None, "swa_from", "None with ema_decay set (one average at a time)", swa)
         require(self.mirror in ("off", "on", "auto"), "mirror", "off, on or auto", self.mirror)
+        require(self.sample in ("scenes", "objects"), "sample", "scenes or objects", self.sample)
         margin = self.choice_margin
         require(0 <= margin < 1, "choice_margin", "a probability margin in [0, 1)", margin)
         require(self.crop_jitter >= 0, "crop_jitter", "a std >= 0 (metres)", self.crop_jitter)

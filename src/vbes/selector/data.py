@@ -250,6 +250,12 @@ class Subset:
     def __getitem__(self, index: int) -> dict[str, Any]:
         return self.source[self.indices[index]]
 
+    @property
+    def objects(self) -> list[str]:
+        """The object of each item, where the source lists them (AttributeError where not)."""
+        names = self.source.objects
+        return [names[i] for i in self.indices]
+
 
 class Concat:
     """The items of several sources one after another (scene stores of one library, e.g.
@@ -401,6 +407,16 @@ def behavior_prior(source: SceneSource) -> list[float]:
     tried = mask.sum(0)
     rate = np.divide((labels * mask).sum(0), tried, out=np.zeros(labels.shape[1]), where=tried > 0)
     return [float(v) for v in rate]
+
+
+def object_weights(source: SceneSource) -> np.ndarray:
+    """Per item, the probability that draws every object equally often (then one of its
+    scenes uniformly): 1 / (objects x scenes of the item's object)."""
+    objects = getattr(source, "objects", None)
+    if objects is None:
+        raise ConfigError("sample: objects needs training data that names each scene's object (an objects list)")
+    names, inverse, counts = np.unique(np.asarray(objects), return_inverse=True, return_counts=True)
+    return 1.0 / (len(names) * counts[inverse])
 
 
 def set_epoch(source: SceneSource, epoch: int) -> None:

@@ -37,7 +37,15 @@ from vbes.selector.checkpoint import (
     save_checkpoint,
 )
 from vbes.selector.config import TrainConfig
-from vbes.selector.data import DataSplits, behavior_prior, collate, mirror_item, set_epoch, to_batch
+from vbes.selector.data import (
+    DataSplits,
+    behavior_prior,
+    collate,
+    mirror_item,
+    object_weights,
+    set_epoch,
+    to_batch,
+)
 from vbes.selector.model import SelectorNet, losses
 from vbes.selector.validate import headline, validate
 
@@ -101,6 +109,7 @@ class _Run:
                 print(f"new keys for {len(added)} behaviors: {', '.join(added)}")
         self.net.to(self.device)
         self.mirror = _mirror(config, data)
+        self.weights = object_weights(data.train) if config.sample == "objects" else None
         if config.use_labels:
             self.net.behavior_prior = behavior_prior(data.train)
         self.average = None
@@ -140,7 +149,7 @@ class _Run:
         config, train = self.config, self.data.train
         rng = np.random.default_rng([config.seed, self.step])
         set_epoch(train, self.step * config.batch_size // len(train))
-        index = rng.choice(len(train), config.batch_size, replace=len(train) < config.batch_size)
+        index = rng.choice(len(train), config.batch_size, replace=len(train) < config.batch_size, p=self.weights)
         scenes = [train[int(i)] for i in index]
         if self.mirror is not None:
             y0 = float(config.model.table_top_center[1])
