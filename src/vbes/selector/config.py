@@ -2,7 +2,8 @@
 
 * ``tiny``: seconds on one core; for the tests.
 * ``small``: the CPU default: a 32 x 32 x 16 memory of 2 cm cells over 0.64 x 0.64 x 0.32 m
-  (features at full resolution), 3 input views, 8^3 x 16 crops, the view-consistency loss
+  (features at full resolution), 3 input views, 16^3 x 16 crops at the grid's 2 cm (8^3 crops of
+  4 cm before: selection and AUC up on three unseen-object sets; BENCHMARKS), the view-consistency loss
   (a second input set per scene: AUC and selection up on held-out objects, BENCHMARKS), and
   half the training scenes mirrored (selection 0.821 -> 0.893 on the validation objects,
   0.817 -> 0.883 on the test objects; BENCHMARKS), and choices among behaviors within 0.01 of
@@ -257,7 +258,7 @@ def tiny() -> TrainConfig:
 
 def small() -> TrainConfig:
     crops2d = Crops2DConfig(image=32, channels=(32, 64, 128), feature_dim=256)
-    model = _model(GridConfig(shape=(16, 32, 32)), (16, 32, 64), 16, (32, 16), crop_cells=8, crops2d=crops2d)
+    model = _model(GridConfig(shape=(16, 32, 32)), (16, 32, 64), 16, (32, 16), crop_cells=16, crops2d=crops2d)
     return TrainConfig(
         "small",
         model,
