@@ -9,22 +9,16 @@ on stores where every behavior was tried. An analysis, not a baseline: it reads 
 import sys
 
 import numpy as np
-import zarr
+
+from vbes.data.dataset import SceneDataset
+from vbes.data.store import SceneStore
 
 
 def load(path: str, split: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Half extents [S,3], categories [S] and success [S,N] of the committed scenes."""
-    g = zarr.open_group(path, mode="r")
-    attrs, scenes, trials = g.attrs["vbes_data"], g["scenes"], g["trials"]
-    keep = scenes["committed"][:].astype(bool)
-    if split is not None:
-        keep &= np.array([attrs["splits"][i] == split for i in scenes["split"][:]])
-    success = np.zeros((int(keep.sum()), len(attrs["behaviors"])))
-    behavior, won = trials["behavior"][:][keep], trials["success"][:][keep]
-    for i in range(len(success)):
-        success[i, behavior[i]] = won[i]
-    categories = np.array(attrs["categories"])[scenes["category"][:][keep]]
-    return scenes["box_half_extents"][:][keep], categories, success
+    data = SceneDataset(path, split)
+    half = SceneStore.open(path).array("scenes/box_half_extents")[:][data.scenes]
+    return half, np.array(data.categories), data.labels.astype(np.float64)  # float64: the 1e-6 tie-break
 
 
 def main(train: str, evaluate: str) -> None:

@@ -11,8 +11,9 @@ import sys
 from collections import defaultdict
 
 import numpy as np
-import zarr
 
+from vbes.data.dataset import SceneDataset
+from vbes.data.store import SceneStore
 from vbes.objects.catalogue import _instance_rng
 from vbes.objects.families import FAMILIES
 
@@ -21,25 +22,22 @@ SIZES = ("radius", "rim_height", "thickness", "foot_height")
 
 def plates(path: str) -> dict[str, list[list[float]]]:
     """Object name -> one row per scene: scale, scaled sizes, well fraction, top, side success."""
-    g = zarr.open_group(path, mode="r")
-    attrs, scenes, trials = g.attrs["vbes_data"], g["scenes"], g["trials"]
-    names, seed = attrs["objects"], attrs["catalogue"]["seed"]
-    top = np.array([b.startswith("top") for b in attrs["behaviors"]])
-    behavior, success = trials["behavior"][:], trials["success"][:]
+    data = SceneDataset(path)
+    seed = data.header["catalogue"]["seed"]
+    scales = SceneStore.open(path).array("scenes/scale")[:][data.scenes]
+    top = np.array([b.startswith("top") for b in data.behaviors])
     out: dict[str, list[list[float]]] = defaultdict(list)
     params_of: dict[str, dict[str, float]] = {}
-    for i, (obj, scale) in enumerate(zip(scenes["object"][:], scenes["scale"][:], strict=True)):
-        name = names[obj]
+    for name, scale, won, tried in zip(data.objects, scales, data.labels, data.label_mask > 0, strict=True):
         if not name.startswith("plate-"):
             continue
         if name not in params_of:
             rng = _instance_rng(seed, "plate", int(name.rsplit("-", 1)[1]))
             params_of[name] = FAMILIES["plate"].generate(rng)[1]
         params = params_of[name]
-        won = np.zeros(len(top))
-        won[behavior[i]] = success[i]
         sizes = [params[k] * float(scale) for k in SIZES]
-        out[name].append([float(scale), *sizes, params["well_fraction"], won[top].mean(), won[~top].mean()])
+        shares = [won[top & tried].mean(), won[~top & tried].mean()]
+        out[name].append([float(scale), *sizes, params["well_fraction"], *shares])
     return out
 
 
