@@ -54,7 +54,7 @@ class Scale:
 
 #: Small scale trains by step budgets, not wall-clock limits, so a shared machine gives the
 #: same networks, only later: the selector its preset's 6,000 steps, each ablation run 4,000
-#: (push on an idle machine: 2D ~7 min, pretrain ~11 min, keys ~8 min; BENCHMARKS.md).
+#: (push on an idle machine with 8^3 crops: 2D ~7 min, pretrain ~11 min, keys ~8 min; BENCHMARKS.md).
 SMALL_SELECTOR: dict[str, Any] = {"time_limit_min": None}
 SMALL_ABLATIONS: dict[str, Any] = {"steps": 4000}
 

@@ -283,7 +283,13 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
     tr.add_argument("--init", default=None, help="warm-start from this checkpoint (new behaviors get new keys)")
     tr.add_argument("--steps", type=int, default=None, help="training steps in all (default: the preset's)")
     tr.add_argument("--batch-size", type=int, default=None, help="scenes per step (default: the preset's)")
-    tr.add_argument("--time-limit", type=float, default=None, help="stop after this many minutes of training")
+    tr.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="stop after this many minutes of training, validations included (default: the preset's; "
+        "small: 30, which stops a 6,000-step run near step 5,500 on 2 cores)",
+    )
     tr.add_argument("--val-every", type=int, default=None, help="steps between validations")
     tr.add_argument(
         "--lr-schedule",

@@ -13,8 +13,10 @@
   against 0.828 for best.pt by selection, whose pick moved to steps 500-1,500; BENCHMARKS)
   until step 2,500, and from there the mean of the weights at every validation (on 240 scenes
   of 30 unseen objects 0.767 against 0.742 for best.pt by AUC, three seeds; BENCHMARKS);
-  ~7 training samples/s on 2 cores, so the best validation of 6000 steps of batch 2 comes
-  within the 30-minute limit.
+  6.3-6.7 training samples/s on 2 cores with 16^3 crops, so 6,000 steps of batch 2 with their
+  validations take 1,950-2,100 s: the 30-minute limit stops a run near step 5,500 (validation
+  had levelled off by step 5,000; BENCHMARKS) and best.pt is then the mean of the validations
+  so far; ``--time-limit 40`` runs all 6,000 steps, and ``vbes reproduce`` lifts the limit.
 * ``paper``: the authors' numbers (SPEC section 4): 64^3 memory over 1 m, a 32^3 feature grid,
   5 input views, 16^3 x 64 object crops, 32 depth planes at 64 x 64, Adam 1e-3, batch 2,
   40k iterations; for a GPU.
@@ -239,7 +241,8 @@ def _model(
 ) -> ModelConfig:
     """A model whose head widths follow the feature width; ``view`` = (image side, depth planes);
     ``crops2d`` is the 2D ablation's encoder at this scale (sized to about the 3D network's
-    parameter count where that is practical, as the paper did)."""
+    parameter count without the keys where that is practical, as the paper did; in ``small``
+    the 16^3 x 16 keys alone hold 1.97M of the selector's 2.40M parameters)."""
     return ModelConfig(
         crops2d=crops2d or Crops2DConfig(),
         grid=grid,
