@@ -288,7 +288,7 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="stop after this many minutes of training, validations included (default: the preset's; "
-        "small: 30, which stops a 6,000-step run near step 5,500 on 2 cores)",
+        "small: 30, which stops a 6,000-step run near step 4,800-5,500 on 2 cores)",
     )
     tr.add_argument("--val-every", type=int, default=None, help="steps between validations")
     tr.add_argument(

@@ -14,7 +14,7 @@
   until step 2,500, and from there the mean of the weights at every validation (on 240 scenes
   of 30 unseen objects 0.767 against 0.742 for best.pt by AUC, three seeds; BENCHMARKS);
   6.3-6.7 training samples/s on 2 cores with 16^3 crops, so 6,000 steps of batch 2 with their
-  validations take 1,950-2,100 s: the 30-minute limit stops a run near step 5,500 (validation
+  validations take 1,950-2,100 s: the 30-minute limit stops a run near step 4,800-5,500 (validation
   had levelled off by step 5,000; BENCHMARKS) and best.pt is then the mean of the validations
   so far; ``--time-limit 40`` runs all 6,000 steps, and ``vbes reproduce`` lifts the limit.
 * ``paper``: the authors' numbers (SPEC section 4): 64^3 memory over 1 m, a 32^3 feature grid,
@@ -241,8 +241,9 @@ def _model(
 ) -> ModelConfig:
     """A model whose head widths follow the feature width; ``view`` = (image side, depth planes);
     ``crops2d`` is the 2D ablation's encoder at this scale (sized to about the 3D network's
-    parameter count without the keys where that is practical, as the paper did; in ``small``
-    the 16^3 x 16 keys alone hold 1.97M of the selector's 2.40M parameters)."""
+    parameter count where that is practical, as the paper did: in ``small`` 0.63M against the
+    8^3-crop selector's 0.68M for 30 behaviors; the 16^3 x 16 keys of the 16^3 crops alone
+    hold 1.97M of its 2.40M)."""
     return ModelConfig(
         crops2d=crops2d or Crops2DConfig(),
         grid=grid,
