@@ -321,6 +321,37 @@ def test_grasp_mirror_images_pair_sides_and_yaws_and_other_kinds_have_none():
         mirror_permutation(library_spec("push-scripted"))
 
 
+def test_grasp_turned_images_move_yaws_and_sides_and_none_come_from_the_robots_side():
+    from vbes.behaviors.base import turn_sources
+    from vbes.behaviors.evaluate import library_spec
+
+    spec = grasp_library_spec()
+    names = [b.name for b in spec.behaviors]
+
+    def pairs(k):
+        return {names[j]: (names[i] if i >= 0 else None) for j, i in enumerate(turn_sources(spec, k))}
+
+    # turned a quarter counter-clockwise, the far side is where the left was and the near one
+    # (no grasp) where the right was; a top grasp at yaw y acts as one at y - 90 did
+    one = pairs(1)
+    assert one["left-e63-d10"] == "far-e63-d10" and one["far-e45-d23"] == "right-e45-d23"
+    assert one["right-e81-d10"] is None and one["top-y000-d10"] == "top-y090-d10"
+    assert one["top-y120-d23"] == "top-y030-d23"
+    two, three = pairs(2), pairs(3)
+    assert two["left-e45-d10"] == "right-e45-d10" and two["far-e45-d10"] is None
+    assert all(two[n] == n for n in names if n.startswith("top"))
+    assert three["right-e45-d10"] == "far-e45-d10" and three["left-e45-d10"] is None
+    assert turn_sources(spec, 4) == turn_sources(spec, 0) == list(range(len(names)))
+    # a half turn is two quarter turns wherever both are defined
+    src1, src2 = turn_sources(spec, 1), turn_sources(spec, 2)
+    assert all(src2[j] == src1[src1[j]] for j in range(len(names)) if src1[j] >= 0 and src1[src1[j]] >= 0)
+    assert sum(i < 0 for i in src1) == sum(i < 0 for i in src2) == 6  # the 3 x 2 grasps of one side
+    assert set(turn_sources(library_spec("push-scripted"), 1)) == {-1}
+
+
+TURN_PAIR = ("top-y000-d10", "top-y090-d10")
+
+
 def test_a_mirrored_object_settles_as_the_mirror_image_and_the_check_counts_agreement(tmp_path, capsys):
     import trimesh
 
@@ -364,3 +395,15 @@ def test_a_mirrored_object_settles_as_the_mirror_image_and_the_check_counts_agre
     assert summary["episodes"] == 12 and summary["agreement"]["mirror_image_moved"]["n"] == 4
     assert "agreement with the original, rerun" in capsys.readouterr().out
     assert main([*argv[:-2], "--configurations", "0"]) == 2
+    # the quarter-turn check: top-y000 and top-y090 are each other's turned images
+    turns = LibrarySpec("turns", "grasp", [b for b in grasp_library_spec().behaviors if b.name in TURN_PAIR])
+    turns.save(tmp_path / "turns.json")
+    argv = ["library", "mirror-check", str(tmp_path / "turns.json"), "--catalogue", "grasp-tiny"]
+    assert (
+        main([*argv, "--configurations", "2", "--workers", "1", "--turn", "1", "--json", str(tmp_path / "t.json")]) == 0
+    )
+    summary = json.loads((tmp_path / "t.json").read_text())
+    assert summary["transform"] == "turn 1 x 90 deg" and summary["agreement"]["turned_image_moved"]["n"] == 4
+    assert summary["episodes"] == 12 and "turned" in summary["success"]
+    with pytest.raises(SystemExit):  # argparse: not a quarter-turn count
+        main([*argv, "--turn", "4"])

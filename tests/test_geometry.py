@@ -110,6 +110,25 @@ def test_point_on_segment_against_hand_values():
     assert geometry.point_on_segment(np.array([1.0, 2.0, 0.0]), a, a) == pytest.approx((0.0, 5**0.5))
 
 
+def test_turned_views_see_the_turned_world_at_the_same_pixels():
+    rng = np.random.default_rng(4)
+    K = geometry.intrinsics_from_fovy(45.0, 64, 64)
+    pose = geometry.look_at(np.array([0.5, -0.7, 1.1]), np.array([1.3, 0.75, 0.4]))
+    center = np.array([1.25, 0.8, 0.45])
+    pts = center + rng.uniform(-0.1, 0.1, size=(20, 3))
+    for k in range(4):
+        turn = geometry.quarter_turn_z(center, k)
+        assert geometry.is_rigid(turn)
+        theta = k * np.pi / 2  # an independent reference: rot_z about the axis through center
+        expected = (pts - center * [1, 1, 0]) @ geometry.rot_z(theta).T + center * [1, 1, 0]
+        np.testing.assert_allclose(geometry.transform_points(turn, pts), expected, atol=1e-12)
+        turned_pose = geometry.turn_views_z(pose[None], center, k)[0]
+        np.testing.assert_allclose(
+            geometry.project(K, turned_pose, expected), geometry.project(K, pose, pts), atol=1e-9
+        )
+    np.testing.assert_allclose(np.linalg.matrix_power(geometry.quarter_turn_z(center, 1), 4), np.eye(4), atol=1e-12)
+
+
 def test_mirrored_views_see_the_mirrored_world_at_flipped_pixels():
     rng = np.random.default_rng(1)
     h, w, y0 = 6, 8, 0.15

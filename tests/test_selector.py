@@ -267,6 +267,50 @@ def test_a_mirrored_scene_lifts_to_the_flipped_grid_with_the_mirror_images_label
         tiny(mirror="yes").validate()
 
 
+def test_a_turned_scene_keeps_its_images_and_object_points_inside_the_turned_box(scenes, tmp_path):
+    from vbes import geometry
+    from vbes.behaviors.base import turn_sources
+    from vbes.selector.data import turn_item
+
+    item = scenes.train[0]
+    center, half = np.asarray(item["box_center"]), np.asarray(item["box_half_extents"])
+
+    def object_points(it):
+        """Depth points of view 0 within 5 mm of the item's box (the object, not the table)."""
+        pts = geometry.unproject_depth(it["depth"][0], it["intrinsics"][0], it["world_T_cam"][0])
+        inside = np.all(np.abs(pts - it["box_center"]) <= np.asarray(it["box_half_extents"]) + 0.005, axis=1)
+        return pts[inside & (pts[:, 2] > it["box_center"][2] - half[2] + 0.01)]
+
+    assert len(object_points(item)) > 50
+    for k in (1, 2, 3):
+        src = turn_sources(scenes.spec, k)
+        turned = turn_item(item, k, src)
+        np.testing.assert_array_equal(turned["depth"], item["depth"])
+        np.testing.assert_allclose(turned["box_center"], center)
+        np.testing.assert_allclose(turned["box_half_extents"], half[[1, 0, 2]] if k % 2 else half)
+        # every object point seen from the turned poses is the turned point, inside the turned box
+        pts = object_points(item)
+        expected = geometry.transform_points(geometry.quarter_turn_z(center, k), pts)
+        assert len(object_points(turned)) == len(pts)
+        np.testing.assert_allclose(np.sort(object_points(turned), axis=0), np.sort(expected, axis=0), atol=1e-4)
+        known = np.asarray(src) >= 0
+        np.testing.assert_array_equal(turned["labels"][known], item["labels"][np.asarray(src)[known]])
+        assert not turned["label_mask"][~known].any() and known.sum() == 24
+    # training turns scenes where asked; a library with no turned images is refused, or (auto) left as is
+    runs = {t: tmp_path / f"turn-{t}" for t in ("off", "on")}
+    summaries = {
+        t: train_selector(tiny(steps=2, val_every=2, checkpoint_every=2, turn=t), scenes, out, progress=False)
+        for t, out in runs.items()
+    }
+    keys = [load_checkpoint(p / "checkpoint.pt")["model"]["keys.keys"] for p in runs.values()]
+    assert not torch.allclose(keys[0], keys[1]) and summaries["on"]["turned"] and not summaries["off"]["turned"]
+    tops = replace(scenes.spec, behaviors=[b for b in scenes.spec.behaviors if b.name.startswith("far")])
+    with pytest.raises(ConfigError, match=r"turn: no behavior of library .* has a turned image"):
+        train_selector(tiny(steps=1, turn="on"), replace(scenes, spec=tops), tmp_path / "bad", progress=False)
+    with pytest.raises(ConfigError, match="turn: expected off, on or auto"):
+        tiny(turn="yes").validate()
+
+
 def _first_views(item, n):
     return {k: item[k][:n] for k in ("rgb", "depth", "intrinsics", "world_T_cam")}
 

@@ -191,9 +191,11 @@ def _cmd_library_mirror_check(args: argparse.Namespace) -> int:
     from vbes.files import atomic_write_bytes
 
     spec = library_spec(args.library)
-    summary = check_mirror(spec, args.catalogue, args.split, args.configurations, args.workers).summary()
+    check = check_mirror(spec, args.catalogue, args.split, args.configurations, args.workers, args.turn)
+    summary = check.summary()
     print(
-        f"{spec.name} on {args.catalogue} ({args.split}): {summary['configurations']} configurations, "
+        f"{spec.name} on {args.catalogue} ({args.split}), {summary['transform']}: "
+        f"{summary['configurations']} configurations, "
         f"{summary['episodes']} episodes in {summary['seconds']} s"
     )
     for name, rate in summary["success"].items():
@@ -503,6 +505,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _library_run_options(mc, "built-in library (grasp-30) or JSON spec")
     mc.add_argument("--configurations", type=int, default=20, help="first N configurations (default: 20)")
+    mc.add_argument(
+        "--turn",
+        type=int,
+        choices=[0, 1, 2, 3],
+        default=0,
+        help="0: the mirror image (default); 1-3: instead the object turned by that many quarter turns "
+        "about the vertical where it stands, each behavior against its turned image (the selector's --turn)",
+    )
     mc.add_argument("--json", default=None, help="also write the figures to this JSON file")
     mc.set_defaults(func=_cmd_library_mirror_check)
     tp = lib_sub.add_parser(

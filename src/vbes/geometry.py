@@ -165,6 +165,23 @@ def mirror_views_y(
     return rgb_m, depth_m, k.astype(np.asarray(K).dtype), poses.astype(np.asarray(world_T_cam).dtype)
 
 
+def quarter_turn_z(center: np.ndarray, quarter_turns: int) -> np.ndarray:
+    """The rigid turn by ``quarter_turns`` x 90 degrees (counter-clockwise seen from above)
+    about the vertical axis through ``center`` (4 x 4; exact: entries 0, +-1)."""
+    c, s = ((1, 0), (0, 1), (-1, 0), (0, -1))[quarter_turns % 4]
+    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    p = np.asarray(center, dtype=np.float64) * [1.0, 1.0, 0.0]
+    return make_transform(rotation, p - rotation @ p)
+
+
+def turn_views_z(world_T_cam: np.ndarray, center: np.ndarray, quarter_turns: int) -> np.ndarray:
+    """Poses ``S x 4 x 4`` of the same images as views of the world turned by ``quarter_turns``
+    x 90 degrees about the vertical through ``center``: ``T @ world_T_cam`` (a world point ``p``
+    seen at ``(u, v, z)`` is seen there as ``T p``; intrinsics and images stay)."""
+    turn = quarter_turn_z(center, quarter_turns)
+    return (turn @ np.asarray(world_T_cam, dtype=np.float64)).astype(np.asarray(world_T_cam).dtype)
+
+
 def box_corners(center: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
     """The 8 corners (``8 x 3``) of an axis-aligned box."""
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])

@@ -73,6 +73,12 @@ class Behavior(ABC):
         the mirrored scene what this does here), or None where the kind knows none."""
         return None
 
+    def turned(self, quarter_turns: int) -> Any | None:
+        """Parameters of what does, on the scene turned by ``quarter_turns`` x 90 degrees
+        (counter-clockwise seen from above) about a vertical axis through the object, what this
+        does here; None where the kind knows none or the image is no behavior of its kind."""
+        return None
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r})"
 
@@ -188,3 +194,18 @@ def mirror_permutation(spec: LibrarySpec, where: str = "library") -> list[int]:
             raise ConfigError(f"{where}: behavior {b.name!r} has no mirror image ({why})")
         perm.append(j)
     return perm
+
+
+def turn_sources(spec: LibrarySpec, quarter_turns: int, where: str = "library") -> list[int]:
+    """``src[j]``: the index of the behavior that does on a scene what behavior ``j`` does on
+    that scene turned by ``quarter_turns`` x 90 degrees about a vertical axis through the
+    object, or -1 where that behavior is not in the library; so the turned scene's labels are
+    ``labels[src]``, known only where ``src >= 0``."""
+    behaviors = build_library(spec, where)
+    index = {_params_key(b.kind, b.params): i for i, b in enumerate(behaviors)}
+    back = (-quarter_turns) % 4
+    sources = []
+    for b in behaviors:
+        image = b.params if back == 0 else b.turned(back)
+        sources.append(-1 if image is None else index.get(_params_key(b.kind, image), -1))
+    return sources

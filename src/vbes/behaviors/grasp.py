@@ -43,6 +43,9 @@ ON_LINE = 0.015
 
 SIDE_YAW = {"right": math.pi / 2, "left": -math.pi / 2, "far": math.pi}
 SIDE_DIR = {"right": (0.0, -1.0), "left": (0.0, 1.0), "far": (1.0, 0.0)}
+#: The sides in counter-clockwise order seen from above (directions from the object's centre);
+#: "near" (the robot's side) has no grasp.
+SIDES_CCW = ("far", "left", "near", "right")
 
 
 @dataclass
@@ -95,6 +98,16 @@ class GraspController(Behavior):
         if p.approach == "top":
             return dataclasses.replace(p, yaw_deg=(180.0 - p.yaw_deg) % 180.0)
         return dataclasses.replace(p, approach={"right": "left", "left": "right"}.get(p.approach, p.approach))
+
+    def turned(self, quarter_turns: int) -> GraspParams | None:
+        """On the scene turned by ``quarter_turns`` x 90 degrees about the vertical: a top grasp's
+        yaw turns with it (mod 180 deg), a side grasp moves to the next side counter-clockwise
+        per turn; None where that side is the near one (no grasp from the robot's side)."""
+        p = self.params
+        if p.approach == "top":
+            return dataclasses.replace(p, yaw_deg=(p.yaw_deg + 90.0 * quarter_turns) % 180.0)
+        side = SIDES_CCW[(SIDES_CCW.index(p.approach) + quarter_turns) % 4]
+        return None if side == "near" else dataclasses.replace(p, approach=side)
 
     def reset(self, state: AbstractState, control: ControlConfig) -> None:
         p = self.params

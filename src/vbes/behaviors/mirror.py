@@ -1,6 +1,8 @@
 """Does a library really act mirror-symmetrically in the simulator? The check behind the
 selector's mirror augmentation, which labels a mirrored scene with the outcomes of each
-behavior's mirror image (:func:`vbes.behaviors.base.mirror_permutation`).
+behavior's mirror image (:func:`vbes.behaviors.base.mirror_permutation`); with ``turn`` the
+same check of its quarter-turn augmentation (the object turned about the vertical, each
+behavior against its turned image, :func:`vbes.behaviors.base.turn_sources`).
 
 Per configuration: every behavior on the object as drawn (``original``), every behavior on the
 mirrored object at the mirrored pose and position (``mirrored``), and every behavior on the
@@ -14,6 +16,7 @@ not mirrored: a difference the rerun measures too.
 from __future__ import annotations
 
 import dataclasses
+import math
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -22,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from vbes.behaviors.base import LibrarySpec, build_library, mirror_permutation
+from vbes.behaviors.base import LibrarySpec, build_library, mirror_permutation, turn_sources
 from vbes.config import ConfigError
 from vbes.evaluation.stats import Rate
 
@@ -39,30 +42,39 @@ def mirrored_rotation(rotation: np.ndarray) -> np.ndarray:
 class MirrorCheck:
     behaviors: list[str]
     perm: list[int]
+    """Index of each behavior's image (mirror or turned), -1 where the library has none."""
     original: np.ndarray
     """configurations x behaviors, 1 = success."""
     mirrored: np.ndarray
     rerun: np.ndarray
     seconds: float
+    turn: int = 0
+    """0: the mirror image; 1-3: the object turned by that many quarter turns."""
 
     def summary(self) -> dict[str, Any]:
         a, m, r = self.original, self.mirrored, self.rerun
-        moved = np.array([j != i for i, j in enumerate(self.perm)])
+        known = np.array([j >= 0 for j in self.perm])
+        moved = np.array([j != i for i, j in enumerate(self.perm)]) & known
+        image = m[:, np.maximum(np.asarray(self.perm), 0)]
 
         def agree(x: np.ndarray, y: np.ndarray, cols: np.ndarray) -> dict[str, float | int]:
             same = x[:, cols] == y[:, cols]
             return Rate(int(same.sum()), int(same.size)).as_dict()
 
-        every = np.ones(len(self.perm), dtype=bool)
+        name = "mirror_image" if self.turn == 0 else "turned_image"
         return {
+            "transform": "mirror" if self.turn == 0 else f"turn {self.turn} x 90 deg",
             "configurations": int(a.shape[0]),
             "behaviors": len(self.behaviors),
             "episodes": int(3 * a.size),
-            "success": {k: Rate(int(v.sum()), int(v.size)).as_dict() for k, v in (("original", a), ("mirrored", m))},
+            "success": {
+                k: Rate(int(v.sum()), int(v.size)).as_dict()
+                for k, v in (("original", a), ("mirrored" if self.turn == 0 else "turned", m))
+            },
             "agreement": {
-                "mirror_image": agree(a, m[:, self.perm], every),
-                "rerun": agree(a, r, every),
-                "mirror_image_moved": agree(a, m[:, self.perm], moved),
+                name: agree(a, image, known),
+                "rerun": agree(a, r, known),
+                f"{name}_moved": agree(a, image, moved),
                 "unpermuted_moved": agree(a, m, moved),
                 "rerun_moved": agree(a, r, moved),
             },
@@ -70,8 +82,10 @@ class MirrorCheck:
         }
 
 
-def _check_chunk(spec_dict: dict[str, Any], catalogue_name: str, split: str, indices: list[int]) -> list[tuple]:
-    """(configuration, original, mirrored, rerun) rows; runs in a worker process."""
+def _check_chunk(
+    spec_dict: dict[str, Any], catalogue_name: str, split: str, indices: list[int], turn: int = 0
+) -> list[tuple]:
+    """(configuration, original, mirrored or turned, rerun) rows; runs in a worker process."""
     import gymnasium as gym
 
     from vbes.behaviors.evaluate import one_thread
@@ -96,12 +110,15 @@ def _check_chunk(spec_dict: dict[str, Any], catalogue_name: str, split: str, ind
         obj, tilt = catalogue.instantiate(confs[ci])
         xy = table[:2] + np.random.default_rng([17, ci]).uniform(-0.5, 0.5, size=2) * area
         original = {"object": obj, "object_tilt": tilt, "object_yaw": confs[ci].yaw, "object_xy": xy}
-        mirror = {
-            "object": obj.mirrored(),
-            "object_tilt": mirrored_rotation(tilt),
-            "object_yaw": -confs[ci].yaw,
-            "object_xy": np.array([xy[0], 2.0 * table[1] - xy[1]]),
-        }
+        if turn:  # the same object turned about its vertical axis where it stands
+            mirror = {**original, "object_yaw": confs[ci].yaw + turn * math.pi / 2}
+        else:
+            mirror = {
+                "object": obj.mirrored(),
+                "object_tilt": mirrored_rotation(tilt),
+                "object_yaw": -confs[ci].yaw,
+                "object_xy": np.array([xy[0], 2.0 * table[1] - xy[1]]),
+            }
         runs = [(original, ci), (mirror, ci), (original, 100_000 + ci)]
         rows.append((ci, *([int(run_episode(env, b, seed, opts).success) for b in library] for opts, seed in runs)))
     env.close()
@@ -109,12 +126,25 @@ def _check_chunk(spec_dict: dict[str, Any], catalogue_name: str, split: str, ind
 
 
 def check_mirror(
-    spec: LibrarySpec, catalogue_name: str, split: str = "train", configurations: int = 20, workers: int = 2
+    spec: LibrarySpec,
+    catalogue_name: str,
+    split: str = "train",
+    configurations: int = 20,
+    workers: int = 2,
+    turn: int = 0,
 ) -> MirrorCheck:
-    """Run the check on the first ``configurations`` of a catalogue split (3 x behaviors episodes each)."""
+    """Run the check on the first ``configurations`` of a catalogue split (3 x behaviors episodes
+    each): of the mirror image (``turn`` 0) or of the object turned by ``turn`` quarter turns."""
     from tqdm import tqdm
 
-    perm = mirror_permutation(spec, f"library {spec.name!r}")
+    if turn not in (0, 1, 2, 3):
+        raise ConfigError(f"turn: expected 0 (mirror) or 1-3 quarter turns, got {turn}")
+    if turn:
+        perm = turn_sources(spec, -turn, f"library {spec.name!r}")
+        if all(j < 0 for j in perm):
+            raise ConfigError(f"library {spec.name!r}: no behavior has a turned image")
+    else:
+        perm = mirror_permutation(spec, f"library {spec.name!r}")
     if split not in ("train", "test"):
         raise ConfigError(f"split: expected train or test, got {split!r}")
     if configurations < 1:
@@ -124,14 +154,14 @@ def check_mirror(
     start = time.perf_counter()
     rows: list[tuple] = []
     if workers <= 1:
-        rows = _check_chunk(spec_dict, catalogue_name, split, chunks[0])
+        rows = _check_chunk(spec_dict, catalogue_name, split, chunks[0], turn)
     else:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_check_chunk, spec_dict, catalogue_name, split, c) for c in chunks]
-            for fut in tqdm(futures, desc="mirror check", unit="chunk"):
+            futures = [pool.submit(_check_chunk, spec_dict, catalogue_name, split, c, turn) for c in chunks]
+            for fut in tqdm(futures, desc="turn check" if turn else "mirror check", unit="chunk"):
                 rows += fut.result()
     rows.sort()
     if len(rows) < configurations:
         raise ConfigError(f"configurations: the {split} split has only {len(rows)}, asked for {configurations}")
     arrays = [np.array([row[k] for row in rows], dtype=np.int64) for k in (1, 2, 3)]
-    return MirrorCheck([b.name for b in spec.behaviors], perm, *arrays, time.perf_counter() - start)
+    return MirrorCheck([b.name for b in spec.behaviors], perm, *arrays, time.perf_counter() - start, turn)

@@ -42,6 +42,7 @@ def _train_config(args: argparse.Namespace):
         "swa_from": args.swa_from,
         "crop_jitter": args.crop_jitter,
         "mirror": args.mirror,
+        "turn": args.turn,
         "sample": args.sample,
         "choice_margin": args.choice_margin,
         "val_every": args.val_every,
@@ -332,6 +333,14 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         help="on: mirror half the training scenes through the table's x-z plane, with the labels of "
         "each behavior's mirror image (refused where the library has none); auto: on where it has "
         "them (default: the preset's; small: auto)",
+    )
+    tr.add_argument(
+        "--turn",
+        choices=["off", "on", "auto"],
+        default=None,
+        help="on: turn each training scene by 0-3 quarter turns about its object's vertical axis, "
+        "with the labels of each behavior's turned image, masked where there is none (refused "
+        "where no behavior has one); auto: on where some do (default: the preset's; off)",
     )
     tr.add_argument(
         "--sample",

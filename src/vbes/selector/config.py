@@ -139,6 +139,13 @@ class TrainConfig:
     probability 1/2 (views, box, and the labels of each behavior's mirror image; twice the
     objects and poses), refused for a library whose behaviors lack mirror images; auto: on
     where the library has them (grasp-30), off where not (the push libraries)."""
+    turn: Literal["off", "on", "auto"] = "off"
+    """on: turn each training scene by 0, 1, 2 or 3 quarter turns about the vertical through its
+    object, equally likely (the same images from turned poses, the box's extents swapped on odd
+    turns, the labels of the behavior that does there what each does on the turned scene, and
+    masked where the library has none: a grasp from the robot's side), after any mirroring;
+    refused for a library none of whose behaviors has a turned image; auto: on where some do
+    (grasp-30), off where none do (the push libraries)."""
     sample: Literal["scenes", "objects"] = "scenes"
     """How training draws its batches: scenes, every training scene equally likely (the paper);
     objects, every training object equally likely, then one of its scenes, so an object
@@ -187,6 +194,7 @@ class TrainConfig:
         require(swa is None or swa >= 1, "swa_from", "a step >= 1", swa)
         require(swa is None or ema is None, "swa_from", "None with ema_decay set (one average at a time)", swa)
         require(self.mirror in ("off", "on", "auto"), "mirror", "off, on or auto", self.mirror)
+        require(self.turn in ("off", "on", "auto"), "turn", "off, on or auto", self.turn)
         require(self.sample in ("scenes", "objects"), "sample", "scenes or objects", self.sample)
         margin = self.choice_margin
         require(0 <= margin < 1, "choice_margin", "a probability margin in [0, 1)", margin)

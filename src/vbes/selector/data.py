@@ -386,6 +386,29 @@ def mirror_item(item: dict[str, Any], y0: float, perm: Sequence[int]) -> dict[st
     return out
 
 
+def turn_item(item: dict[str, Any], quarter_turns: int, sources: Sequence[int]) -> dict[str, Any]:
+    """The scene item turned by ``quarter_turns`` x 90 degrees about the vertical through its box
+    centre: the same images as views from the turned poses (:func:`vbes.geometry.turn_views_z`),
+    the box's x and y extents swapped on odd turns, and as labels those of the behavior that
+    does what each does on the turned scene (``sources`` from
+    :func:`vbes.behaviors.base.turn_sources`; masked where there is none)."""
+    center = np.asarray(item["box_center"])
+    poses = geometry.turn_views_z(item["world_T_cam"], center, quarter_turns)
+    half = np.array(item["box_half_extents"], copy=True)
+    if quarter_turns % 2:
+        half[[0, 1]] = half[[1, 0]]
+    out = {**item, "world_T_cam": poses, "box_half_extents": half}
+    src = np.asarray(sources)
+    known = src >= 0
+    if "labels" in item:
+        labels = np.asarray(item["labels"])
+        out["labels"] = np.where(known, labels[np.maximum(src, 0)], 0).astype(labels.dtype)
+    if "label_mask" in item:
+        mask = np.asarray(item["label_mask"])
+        out["label_mask"] = np.where(known, mask[np.maximum(src, 0)], 0).astype(mask.dtype)
+    return out
+
+
 def label_table(source: SceneSource) -> tuple[np.ndarray, np.ndarray]:
     """Labels and label masks ``[N, B]`` of every item of ``source``, read from the stores'
     tables without loading views where the source has them (scene stores, subsets, concats)."""

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
-from vbes.behaviors.base import mirror_permutation
+from vbes.behaviors.base import mirror_permutation, turn_sources
 from vbes.config import ConfigError, to_dict
 from vbes.files import atomic_write_bytes
 from vbes.selector.checkpoint import (
@@ -45,6 +45,7 @@ from vbes.selector.data import (
     object_weights,
     set_epoch,
     to_batch,
+    turn_item,
 )
 from vbes.selector.model import SelectorNet, losses
 from vbes.selector.validate import headline, validate
@@ -74,6 +75,23 @@ def _mirror(config: TrainConfig, data: DataSplits) -> list[int] | None:
         if config.mirror == "auto":
             return None
         raise
+
+
+def _turns(config: TrainConfig, data: DataSplits) -> dict[int, list[int]] | None:
+    """The label sources of scenes turned by 1, 2 and 3 quarter turns, or None where training
+    does not turn scenes (off, or auto for a library with no turned images)."""
+    if config.turn == "off":
+        return None
+    if data.spec is None:
+        if config.turn == "auto":
+            return None
+        raise ConfigError(f"turn: no library spec with the data of {data.library!r} to turn behaviors by")
+    sources = {k: turn_sources(data.spec, k, f"turn: library {data.library!r}") for k in (1, 2, 3)}
+    if all(i < 0 for src in sources.values() for i in src):
+        if config.turn == "auto":
+            return None
+        raise ConfigError(f"turn: no behavior of library {data.library!r} has a turned image")
+    return sources
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:
@@ -109,6 +127,7 @@ class _Run:
                 print(f"new keys for {len(added)} behaviors: {', '.join(added)}")
         self.net.to(self.device)
         self.mirror = _mirror(config, data)
+        self.turns = _turns(config, data)
         self.weights = object_weights(data.train) if config.sample == "objects" else None
         if config.use_labels:
             self.net.behavior_prior = behavior_prior(data.train)
@@ -155,6 +174,9 @@ class _Run:
             y0 = float(config.model.table_top_center[1])
             flips = rng.random(len(scenes)) < 0.5
             scenes = [mirror_item(s, y0, self.mirror) if f else s for s, f in zip(scenes, flips, strict=True)]
+        if self.turns is not None:
+            turns = rng.integers(0, 4, size=len(scenes))
+            scenes = [turn_item(s, int(k), self.turns[int(k)]) if k else s for s, k in zip(scenes, turns, strict=True)]
         items = collate(scenes)
         batch = to_batch(items, config.input_views, config.target_views, rng, others=config.view_consistency)
         batch = batch.to(self.device)
@@ -268,6 +290,7 @@ def train_selector(
         "trainable": sum(p.numel() for p in run.net.trainable(config.mode)),
         "key_length": config.model.key_length,
         "mirrored": run.mirror is not None,
+        "turned": run.turns is not None,
         "steps": run.step,
         "stopped_by": stopped,
         "elapsed_s": round(run.elapsed, 1),
