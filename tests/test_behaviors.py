@@ -331,8 +331,8 @@ def test_grasp_turned_images_move_yaws_and_sides_and_none_come_from_the_robots_s
     def pairs(k):
         return {names[j]: (names[i] if i >= 0 else None) for j, i in enumerate(turn_sources(spec, k))}
 
-    # turned a quarter counter-clockwise, the far side is where the left was and the near one
-    # (no grasp) where the right was; a top grasp at yaw y acts as one at y - 90 did
+    # turned a quarter counter-clockwise, the face now on the left was the far one and the face
+    # now on the right was the near one (no grasp); a top grasp at yaw y acts as one at y - 90 did
     one = pairs(1)
     assert one["left-e63-d10"] == "far-e63-d10" and one["far-e45-d23"] == "right-e45-d23"
     assert one["right-e81-d10"] is None and one["top-y000-d10"] == "top-y090-d10"

@@ -296,6 +296,8 @@ def test_a_turned_scene_keeps_its_images_and_object_points_inside_the_turned_box
         known = np.asarray(src) >= 0
         np.testing.assert_array_equal(turned["labels"][known], item["labels"][np.asarray(src)[known]])
         assert not turned["label_mask"][~known].any() and known.sum() == 24
+        unmasked = turn_item({k: v for k, v in item.items() if k != "label_mask"}, k, src)
+        np.testing.assert_array_equal(unmasked["label_mask"], known.astype(np.float32))
     # training turns scenes where asked; a library with no turned images is refused, or (auto) left as is
     runs = {t: tmp_path / f"turn-{t}" for t in ("off", "on")}
     summaries = {
@@ -304,9 +306,9 @@ def test_a_turned_scene_keeps_its_images_and_object_points_inside_the_turned_box
     }
     keys = [load_checkpoint(p / "checkpoint.pt")["model"]["keys.keys"] for p in runs.values()]
     assert not torch.allclose(keys[0], keys[1]) and summaries["on"]["turned"] and not summaries["off"]["turned"]
-    tops = replace(scenes.spec, behaviors=[b for b in scenes.spec.behaviors if b.name.startswith("far")])
+    far_only = replace(scenes.spec, behaviors=[b for b in scenes.spec.behaviors if b.name.startswith("far")])
     with pytest.raises(ConfigError, match=r"turn: no behavior of library .* has a turned image"):
-        train_selector(tiny(steps=1, turn="on"), replace(scenes, spec=tops), tmp_path / "bad", progress=False)
+        train_selector(tiny(steps=1, turn="on"), replace(scenes, spec=far_only), tmp_path / "bad", progress=False)
     with pytest.raises(ConfigError, match="turn: expected off, on or auto"):
         tiny(turn="yes").validate()
 

@@ -400,11 +400,10 @@ def turn_item(item: dict[str, Any], quarter_turns: int, sources: Sequence[int]) 
     out = {**item, "world_T_cam": poses, "box_half_extents": half}
     src = np.asarray(sources)
     known = src >= 0
-    if "labels" in item:
+    if "labels" in item:  # a label without a source is masked, so an item with labels gets a mask
         labels = np.asarray(item["labels"])
         out["labels"] = np.where(known, labels[np.maximum(src, 0)], 0).astype(labels.dtype)
-    if "label_mask" in item:
-        mask = np.asarray(item["label_mask"])
+        mask = np.asarray(item.get("label_mask", np.ones(len(labels), dtype=np.float32)))
         out["label_mask"] = np.where(known, mask[np.maximum(src, 0)], 0).astype(mask.dtype)
     return out
 
