@@ -111,15 +111,15 @@ def _check_chunk(
         xy = table[:2] + np.random.default_rng([17, ci]).uniform(-0.5, 0.5, size=2) * area
         original = {"object": obj, "object_tilt": tilt, "object_yaw": confs[ci].yaw, "object_xy": xy}
         if turn:  # the same object turned about its vertical axis where it stands
-            mirror = {**original, "object_yaw": confs[ci].yaw + turn * math.pi / 2}
+            image = {**original, "object_yaw": confs[ci].yaw + turn * math.pi / 2}
         else:
-            mirror = {
+            image = {
                 "object": obj.mirrored(),
                 "object_tilt": mirrored_rotation(tilt),
                 "object_yaw": -confs[ci].yaw,
                 "object_xy": np.array([xy[0], 2.0 * table[1] - xy[1]]),
             }
-        runs = [(original, ci), (mirror, ci), (original, 100_000 + ci)]
+        runs = [(original, ci), (image, ci), (original, 100_000 + ci)]
         rows.append((ci, *([int(run_episode(env, b, seed, opts).success) for b in library] for opts, seed in runs)))
     env.close()
     return rows
