@@ -18,8 +18,9 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -63,35 +64,46 @@ def _check_data(config: TrainConfig, data: DataSplits) -> None:
         raise ConfigError(f"data: scenes have {len(item['labels'])} labels for {len(data.behaviors)} behaviors")
 
 
-def _mirror(config: TrainConfig, data: DataSplits) -> list[int] | None:
-    """The label permutation of mirrored scenes, or None where training does not mirror."""
-    if config.mirror == "off":
+T = TypeVar("T")
+
+
+def _augmentation(setting: str, build: Callable[[], T]) -> T | None:
+    """What an off / on / auto augmentation needs (``build()``), or None where it is off; a
+    ConfigError from ``build`` (the library cannot do it) is raised for on and means off for auto."""
+    if setting == "off":
         return None
     try:
+        return build()
+    except ConfigError:
+        if setting == "auto":
+            return None
+        raise
+
+
+def _mirror(config: TrainConfig, data: DataSplits) -> list[int] | None:
+    """The label permutation of mirrored scenes, or None where training does not mirror."""
+
+    def build() -> list[int]:
         if data.spec is None:
             raise ConfigError(f"mirror: no library spec with the data of {data.library!r} to mirror behaviors by")
         return mirror_permutation(data.spec, f"mirror: library {data.library!r}")
-    except ConfigError:
-        if config.mirror == "auto":
-            return None
-        raise
+
+    return _augmentation(config.mirror, build)
 
 
 def _turns(config: TrainConfig, data: DataSplits) -> dict[int, list[int]] | None:
     """The label sources of scenes turned by 1, 2 and 3 quarter turns, or None where training
     does not turn scenes (off, or auto for a library with no turned images)."""
-    if config.turn == "off":
-        return None
-    if data.spec is None:
-        if config.turn == "auto":
-            return None
-        raise ConfigError(f"turn: no library spec with the data of {data.library!r} to turn behaviors by")
-    sources = {k: turn_sources(data.spec, k, f"turn: library {data.library!r}") for k in (1, 2, 3)}
-    if all(i < 0 for src in sources.values() for i in src):
-        if config.turn == "auto":
-            return None
-        raise ConfigError(f"turn: no behavior of library {data.library!r} has a turned image")
-    return sources
+
+    def build() -> dict[int, list[int]]:
+        if data.spec is None:
+            raise ConfigError(f"turn: no library spec with the data of {data.library!r} to turn behaviors by")
+        sources = {k: turn_sources(data.spec, k, f"turn: library {data.library!r}") for k in (1, 2, 3)}
+        if all(i < 0 for src in sources.values() for i in src):
+            raise ConfigError(f"turn: no behavior of library {data.library!r} has a turned image")
+        return sources
+
+    return _augmentation(config.turn, build)
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:
