@@ -245,6 +245,22 @@ def test_writer_refuses_a_scene_without_all_its_chunks(ref, config, tmp_path):
     assert 2 not in SceneStore.open(out).committed
 
 
+def test_a_store_from_before_a_catalogue_field_was_added_resumes(ref, config, tmp_path):
+    """A header without a catalogue field added later (``extra_train_objects``) had that field's
+    default in effect: the store reopens; the same field at another value is refused."""
+    out = _copy(ref, tmp_path)
+    meta = json.loads((out / "zarr.json").read_text())
+    del meta["attributes"]["vbes_data"]["catalogue"]["extra_train_objects"]
+    (out / "zarr.json").write_text(json.dumps(meta))
+    resolved = resolve(config)
+    with SceneStore.open_for_writing(out, make_header(resolved), resolved.plan, {}) as store:
+        assert store.committed == SceneStore.open(ref).committed and len(store.committed) == 12
+    header = make_header(resolved)
+    header["catalogue"] = {**header["catalogue"], "extra_train_objects": 2}
+    with pytest.raises(ConfigError, match=r"catalogue.extra_train_objects: 0 in the store, asked 2"):
+        SceneStore.open_for_writing(out, header, resolved.plan, {})
+
+
 # ------------------------------------------------------------------ refusals
 def test_refuses_other_schema_version_library_catalogue_and_concurrent_writers(ref, config, files, tmp_path):
     out = _copy(ref, tmp_path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -212,6 +213,27 @@ def test_catalogue_json_starts_from_a_preset(tmp_path):
     # other instances, not renamed ones: the seed draws other shapes
     a, b = procedural_object("plate", 0, seed=0), procedural_object("plate", 0, seed=config.seed)
     assert not np.allclose(np.ptp(a.vertices, axis=0), np.ptp(b.vertices, axis=0), atol=1e-3)
+
+
+def test_extra_training_objects_keep_the_test_objects_and_configurations():
+    """``extra_train_objects`` adds training instances only: the held-out choice and the test
+    configurations are those of the set without them, so earlier test stores stay valid."""
+    base = CatalogueConfig("base", ("bowl", "can", "mug"), 6, 3, train_configurations=6, test_configurations=4)
+    plus = dataclasses.replace(base, name="plus", extra_train_objects=5, train_configurations=12)
+    a, b = build_catalogue(base, workers=1), build_catalogue(plus, workers=1)
+    test = sorted(n for n in a.objects if a.split[n] == "test")
+    assert test == sorted(n for n in b.objects if b.split[n] == "test") and len(test) == 3
+    assert a.configurations["test"] == b.configurations["test"]
+    extra = set(b.objects) - set(a.objects)
+    # 5 over 3 categories: 2 / 2 / 1 more instances, the next indices of each family
+    assert extra == {"bowl-s0-002", "bowl-s0-003", "can-s0-002", "can-s0-003", "mug-s0-002"}
+    assert {b.split[n] for n in extra} == {"train"} and len(b.split_objects("train")) == 8
+    assert len(b.configurations["train"]) == 12 and {c.object for c in b.configurations["train"]} >= extra
+    plus_preset = PRESETS["grasp-small-plus"]()
+    specs = object_specs(plus_preset)
+    assert len(specs) == 60 and {s.name for s in specs} >= {s.name for s in object_specs(PRESETS["grasp-small"]())}
+    with pytest.raises(ConfigError, match=r"catalogue.extra_train_objects: expected >= 0"):
+        dataclasses.replace(base, extra_train_objects=-1).validate()
 
 
 class _RejectCategory:

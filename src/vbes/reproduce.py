@@ -96,15 +96,17 @@ SCALES: dict[tuple[str, str], Scale] = {
             "checkpoint_every": 1000,
         },
     ),
-    # every grasp behavior on 6 scenes per configuration: 10 random ones on 3 left the selector
-    # short of data (V-BEs 0.717 on the recorded episodes; 0.883 with this store, BENCHMARKS.md)
+    # every grasp behavior on each scene: 10 random ones left the selector short of data (V-BEs
+    # 0.717 on the recorded episodes, 0.883 with all); 54 training objects on 3 scenes per
+    # configuration, not 18 on 6, since objects, not scenes of them, lift selection on the
+    # unseen test objects (BENCHMARKS.md); 15% of them validate (8 objects, as many scenes as 4 of 18 on 6)
     ("grasp", "small"): Scale(
-        "grasp-small",
+        "grasp-small-plus",
         "grasp-30",
         None,
-        6,
+        3,
         "small",
-        SMALL_SELECTOR,
+        {**SMALL_SELECTOR, "val_fraction": 0.15},
         3,
         ablations=SMALL_ABLATIONS,
         imitation=SMALL_IMITATION,

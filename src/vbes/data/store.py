@@ -115,6 +115,16 @@ def first_difference(a: Any, b: Any, where: str, have: str = "in the store") -> 
     return None
 
 
+def _with_new_defaults(key: str, section: Any) -> Any:
+    """A stored catalogue section with the defaults of fields added since it was written (an
+    older store had, in effect, each new field's default), so adding a field keeps stores."""
+    if key != "catalogue" or not isinstance(section, dict):
+        return section
+    from vbes.objects.catalogue import CatalogueConfig
+
+    return {**to_dict(CatalogueConfig()), **section}
+
+
 def _summary(section: Any) -> Any:
     """The name of a config section, compared first so that messages say the obvious."""
     return {"name": section.get("name")} if isinstance(section, dict) and "name" in section else None
@@ -172,8 +182,9 @@ class SceneStore:
             _create(path, header, plan)
         stored = _read_header(path)
         for key, what in _MUST_MATCH:
-            diff = first_difference(_summary(stored.get(key)), _summary(header[key]), key)
-            diff = diff or first_difference(stored.get(key), header[key], key)
+            have = _with_new_defaults(key, stored.get(key))
+            diff = first_difference(_summary(have), _summary(header[key]), key)
+            diff = diff or first_difference(have, header[key], key)
             if diff:
                 raise ConfigError(
                     f"{path}: collected with another {what} ({_shorten(diff)}); "

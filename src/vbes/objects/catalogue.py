@@ -73,9 +73,13 @@ class CatalogueConfig:
     categories: tuple[str, ...] = GRASP_CATEGORIES
     """Procedural families to draw instances from (``vbes objects list --families``)."""
     objects: int = 24
-    """Procedural instances in total, spread evenly over ``categories``."""
+    """Procedural instances the test objects are drawn from, spread evenly over ``categories``."""
     test_objects: int = 6
     """Instances held out for testing, spread evenly over categories (each keeps >= 1 train)."""
+    extra_train_objects: int = 0
+    """Further instances, spread evenly over ``categories``, that all join the training split:
+    the held-out choice is made among the first ``objects`` alone, so adding training objects
+    keeps the test objects and their configurations."""
     train_configurations: int = 60
     test_configurations: int = 20
     scale_range: tuple[float, float] = (0.8, 1.5)
@@ -96,6 +100,9 @@ class CatalogueConfig:
         require(self.objects >= 0, f"{f}.objects", ">= 0", self.objects)
         require(bool(self.categories) or not self.objects, f"{f}.categories", "a category when objects > 0", ())
         require(0 <= self.test_objects <= self.objects, f"{f}.test_objects", "0..objects", self.test_objects)
+        extra = self.extra_train_objects
+        require(extra >= 0, f"{f}.extra_train_objects", ">= 0", extra)
+        require(bool(self.categories) or not extra, f"{f}.categories", "a category when extra_train_objects > 0", ())
         lo, hi = self.scale_range
         require(0 < lo <= hi, f"{f}.scale_range", "0 < low <= high", self.scale_range)
         require(0 <= self.side_fraction <= 1, f"{f}.side_fraction", "a fraction 0..1", self.side_fraction)
@@ -114,7 +121,9 @@ GRASP_MASS = 1.0
 def _preset(
     name: str, categories: tuple[str, ...], objects: int, test: int, train_c: int, test_c: int, mass: float = 0.2
 ):
-    return lambda: CatalogueConfig(name, categories, objects, test, train_c, test_c, mass=mass)
+    return lambda: CatalogueConfig(
+        name, categories, objects, test, train_configurations=train_c, test_configurations=test_c, mass=mass
+    )
 
 
 #: The paper's sets (SPEC 2) and CPU-scale versions of them.
@@ -125,6 +134,13 @@ PRESETS: dict[str, Callable[[], CatalogueConfig]] = {
     # grasp-small's recipe with 24 other instances: more training objects for the small
     # selector, none an instance of grasp-small's (its test objects stay unseen)
     "grasp-small-s1": lambda: dataclasses.replace(PRESETS["grasp-small"](), name="grasp-small-s1", seed=1),
+    # grasp-small with 36 more training instances (54 in all) and 3x the training
+    # configurations: the same 6 test objects and test configurations. The small selector
+    # reached 0.90 x oracle on those test objects from 54 training objects, not from 18
+    # (BENCHMARKS.md), so `vbes reproduce --task grasp --scale small` collects this set.
+    "grasp-small-plus": lambda: dataclasses.replace(
+        PRESETS["grasp-small"](), name="grasp-small-plus", extra_train_objects=36, train_configurations=180
+    ),
     "push-tiny": _preset("push-tiny", ("bowl", "can", "mug", "knife"), 8, 4, 8, 4),
     "push-small": _preset("push-small", PUSH_CATEGORIES, 36, 12, 60, 20),
     "push-paper": _preset("push-paper", PUSH_CATEGORIES, 100, 25, 615, 200),
@@ -254,10 +270,15 @@ def procedural_object(
     )
 
 
-def object_specs(config: CatalogueConfig) -> list[ObjectSpec]:
+def object_specs(config: CatalogueConfig, extra: bool = True) -> list[ObjectSpec]:
+    """Every object of the set: the procedural instances (with the extra training ones unless
+    ``extra`` is False), then the imported ones."""
     specs = []
-    for cat, n in zip(config.categories, _spread(config.objects, len(config.categories)), strict=True):
-        specs += [ObjectSpec(f"{cat}-s{config.seed}-{i:03d}", cat, i) for i in range(n)]
+    bins = len(config.categories)
+    counts = _spread(config.objects, bins)
+    extras = _spread(config.extra_train_objects, bins) if extra else [0] * bins
+    for cat, n, k in zip(config.categories, counts, extras, strict=True):
+        specs += [ObjectSpec(f"{cat}-s{config.seed}-{i:03d}", cat, i) for i in range(n + k)]
     for folder in config.imported:
         from vbes.objects.importer import read_manifest
 
@@ -271,10 +292,13 @@ def object_specs(config: CatalogueConfig) -> list[ObjectSpec]:
 
 
 def choose_split(config: CatalogueConfig, specs: list[ObjectSpec]) -> dict[str, Split]:
-    """Held-out instances: ``test_objects`` spread over categories, drawn per category by seed."""
+    """Held-out instances: ``test_objects`` spread over categories, drawn per category by seed
+    among the specs of ``object_specs(config, extra=False)``; every other spec is training."""
+    base = {s.name for s in object_specs(config, extra=False)}
     by_cat: dict[str, list[ObjectSpec]] = {}
     for s in specs:
-        by_cat.setdefault(s.category, []).append(s)
+        if s.name in base:
+            by_cat.setdefault(s.category, []).append(s)
     cats = sorted(by_cat)
     split: dict[str, Split] = {s.name: "train" for s in specs}
     wanted = _spread(config.test_objects, len(cats))
