@@ -231,7 +231,7 @@ def test_extra_training_objects_keep_the_test_objects_and_configurations():
     assert len(b.configurations["train"]) == 12 and {c.object for c in b.configurations["train"]} >= extra
     plus_preset = PRESETS["grasp-small-plus"]()
     specs = object_specs(plus_preset)
-    assert len(specs) == 60 and {s.name for s in specs} >= {s.name for s in object_specs(PRESETS["grasp-small"]())}
+    assert len(specs) == 96 and {s.name for s in specs} >= {s.name for s in object_specs(PRESETS["grasp-small"]())}
     with pytest.raises(ConfigError, match=r"catalogue.extra_train_objects: expected >= 0"):
         dataclasses.replace(base, extra_train_objects=-1).validate()
 

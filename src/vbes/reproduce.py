@@ -97,16 +97,16 @@ SCALES: dict[tuple[str, str], Scale] = {
         },
     ),
     # every grasp behavior on each scene: 10 random ones left the selector short of data (V-BEs
-    # 0.717 on the recorded episodes, 0.883 with all); 54 training objects on 3 scenes per
+    # 0.717 on the recorded episodes, 0.883 with all); 90 training objects on 3 scenes per
     # configuration, not 18 on 6, since objects, not scenes of them, lift selection on the
-    # unseen test objects (BENCHMARKS.md); 15% of them validate (8 objects, as many scenes as 4 of 18 on 6)
+    # unseen test objects (BENCHMARKS.md); 10% of them validate (9 objects, ~90 scenes)
     ("grasp", "small"): Scale(
         "grasp-small-plus",
         "grasp-30",
         None,
         3,
         "small",
-        {**SMALL_SELECTOR, "val_fraction": 0.15},
+        {**SMALL_SELECTOR, "val_fraction": 0.1},
         3,
         ablations=SMALL_ABLATIONS,
         imitation=SMALL_IMITATION,

@@ -134,12 +134,13 @@ PRESETS: dict[str, Callable[[], CatalogueConfig]] = {
     # grasp-small's recipe with 24 other instances: more training objects for the small
     # selector, none an instance of grasp-small's (its test objects stay unseen)
     "grasp-small-s1": lambda: dataclasses.replace(PRESETS["grasp-small"](), name="grasp-small-s1", seed=1),
-    # grasp-small with 36 more training instances (54 in all) and 3x the training
+    # grasp-small with 72 more training instances (90 in all) and 5x the training
     # configurations: the same 6 test objects and test configurations. The small selector
-    # reached 0.90 x oracle on those test objects from 54 training objects, not from 18
-    # (BENCHMARKS.md), so `vbes reproduce --task grasp --scale small` collects this set.
+    # selected 0.90-0.92 x oracle on those test objects from 90 training objects, 0.87 from
+    # 54 and 0.80 from 18 (BENCHMARKS.md), so `vbes reproduce --task grasp --scale small`
+    # collects this set.
     "grasp-small-plus": lambda: dataclasses.replace(
-        PRESETS["grasp-small"](), name="grasp-small-plus", extra_train_objects=36, train_configurations=180
+        PRESETS["grasp-small"](), name="grasp-small-plus", extra_train_objects=72, train_configurations=300
     ),
     "push-tiny": _preset("push-tiny", ("bowl", "can", "mug", "knife"), 8, 4, 8, 4),
     "push-small": _preset("push-small", PUSH_CATEGORIES, 36, 12, 60, 20),
