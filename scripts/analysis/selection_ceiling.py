@@ -1,0 +1,71 @@
+"""How close to the oracle can any selector get on a store? The oracle counts a scene won when
+any behavior succeeded there, and with stochastic behaviors some of those are luck. From the
+stored labels alone (no network), on the scenes where every behavior was tried, this prints
+the oracle beside choosers that know more than a selector may:
+
+- per object, in hindsight: the behavior best over that object's scenes, scored on the same scenes;
+- per object, leave one out: the behavior best over the object's other scenes;
+- per configuration, leave one out: the best over the other scenes of the same object pose
+  (what the outcomes of a repeated pose allow).
+
+    python scripts/analysis/selection_ceiling.py STORE [STORE ...] [--split test]
+"""
+
+import argparse
+
+import numpy as np
+
+from vbes.data.dataset import SceneDataset
+from vbes.data.store import SceneStore
+
+
+def _best_elsewhere(won: np.ndarray, groups: np.ndarray) -> tuple[int, int]:
+    """Successes of choosing, per scene, the behavior best on the other scenes of its group
+    (ties: library order), and the number of scenes that had another in their group."""
+    total = scored = 0
+    for g in np.unique(groups):
+        rows = np.flatnonzero(groups == g)
+        if len(rows) < 2:
+            continue
+        sums = won[rows].sum(0)
+        for i in rows:
+            total += int(won[i, np.argmax(sums - won[i])])
+            scored += 1
+    return total, scored
+
+
+def ceilings(path: str, split: str | None) -> dict[str, float]:
+    """Share of the store's fully tried scenes won by each chooser, and the scene count."""
+    data = SceneDataset(path, split=split)
+    full = (data.label_mask > 0.5).all(1)
+    won = (data.labels > 0.5)[full]
+    objects = np.asarray(data.objects)[full]
+    configurations = SceneStore.open(path).array("scenes/configuration")[:][data.scenes][full]
+    hindsight = sum(int(won[objects == o][:, won[objects == o].mean(0).argmax()].sum()) for o in np.unique(objects))
+    per_object, n_object = _best_elsewhere(won, objects)
+    keys = np.array([f"{o}/{c}" for o, c in zip(objects, configurations, strict=True)])
+    per_pose, n_pose = _best_elsewhere(won, keys)
+    n = len(won)
+    return {
+        "scenes": n,
+        "oracle": won.any(1).mean(),
+        "best single": won[:, won.mean(0).argmax()].mean(),
+        "per object, hindsight": hindsight / max(n, 1),
+        "per object, leave one out": per_object / max(n_object, 1),
+        "per configuration, leave one out": per_pose / max(n_pose, 1),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("stores", nargs="+")
+    parser.add_argument("--split", choices=["train", "test"], default=None, help="only this split (default: all)")
+    args = parser.parse_args()
+    for store in args.stores:
+        c = ceilings(store, args.split)
+        cells = [f"{k} {v:.3f} ({v / c['oracle']:.3f} x)" for k, v in c.items() if k not in ("scenes", "oracle")]
+        print(f"{store}: {c['scenes']} scenes, oracle {c['oracle']:.3f}; " + "; ".join(cells))
+
+
+if __name__ == "__main__":
+    main()
