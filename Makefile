@@ -16,8 +16,8 @@ demo: $(STAMP)
 	$(VENV)/bin/vbes demo
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check src tests
-	$(VENV)/bin/ruff format --check src tests
+	$(VENV)/bin/ruff check src tests scripts
+	$(VENV)/bin/ruff format --check src tests scripts
 
 test: lint
 	$(VENV)/bin/pytest
