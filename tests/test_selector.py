@@ -28,7 +28,7 @@ from vbes.selector.data import (
     view_batch,
 )
 from vbes.selector.inference import Selector
-from vbes.selector.metrics import average_precision, choose, roc_auc, selection
+from vbes.selector.metrics import average_precision, best_elsewhere, choose, roc_auc, selection
 from vbes.selector.model import SelectorNet, afford_loss, choice_loss, losses
 from vbes.selector.simdata import SimSceneConfig, sim_splits
 from vbes.selector.train import _Run, learning_rate, train_selector
@@ -600,6 +600,26 @@ def test_choose_prefers_the_training_favourite_among_near_ties_only():
         np.testing.assert_array_equal(choose(p, pr, margin), expect)
     with pytest.raises(ValueError, match="prior: expected 3 values"):
         choose(probs, np.ones(4), 0.1)
+
+
+def test_best_elsewhere_chooses_by_the_other_scenes_of_each_group():
+    won = np.array([[1, 0, 0], [0, 1, 0], [0, 1, 0], [1, 1, 1], [0, 0, 1]])
+    groups = np.array(["a", "a", "a", "b", "c"])
+    # a: scene 0's others favour b1 (lost there); scenes 1 and 2 see b0 and b1 once each and
+    # take the first of the tie, b0 (lost); b and c have no other scene, so are not scored
+    assert best_elsewhere(won, groups) == (0, 3)
+    # one group: only scene 3 wins (its others favour b1); scenes 1 and 2 tie all three -> b0
+    assert best_elsewhere(won, np.zeros(5)) == (1, 5)
+    rng = np.random.default_rng(0)
+    w, g = rng.random((60, 4)) < 0.4, rng.integers(0, 7, 60)
+    expect = sum(
+        int(w[i, max(range(4), key=lambda b: (sum(w[j, b] for j in range(60) if g[j] == g[i] and j != i), -b))])
+        for i in range(60)
+        if (g == g[i]).sum() > 1
+    )
+    assert best_elsewhere(w, g) == (expect, int(sum((g == g[i]).sum() > 1 for i in range(60))))
+    with pytest.raises(ValueError, match="groups: expected one per scene"):
+        best_elsewhere(won, groups[:3])
 
 
 def test_a_wide_margin_makes_the_training_favourite_every_choice(scenes):

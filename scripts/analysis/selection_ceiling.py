@@ -17,21 +17,7 @@ import numpy as np
 
 from vbes.data.dataset import SceneDataset
 from vbes.data.store import SceneStore
-
-
-def _best_elsewhere(won: np.ndarray, groups: np.ndarray) -> tuple[int, int]:
-    """Successes of choosing, per scene, the behavior best on the other scenes of its group
-    (ties: library order), and the number of scenes that had another in their group."""
-    total = scored = 0
-    for g in np.unique(groups):
-        rows = np.flatnonzero(groups == g)
-        if len(rows) < 2:
-            continue
-        sums = won[rows].sum(0)
-        for i in rows:
-            total += int(won[i, np.argmax(sums - won[i])])
-            scored += 1
-    return total, scored
+from vbes.selector.metrics import best_elsewhere
 
 
 def ceilings(path: str, split: str | None) -> dict[str, float]:
@@ -42,9 +28,9 @@ def ceilings(path: str, split: str | None) -> dict[str, float]:
     objects = np.asarray(data.objects)[full]
     configurations = SceneStore.open(path).array("scenes/configuration")[:][data.scenes][full]
     hindsight = sum(int(won[objects == o][:, won[objects == o].mean(0).argmax()].sum()) for o in np.unique(objects))
-    per_object, n_object = _best_elsewhere(won, objects)
+    per_object, n_object = best_elsewhere(won, objects)
     keys = np.array([f"{o}/{c}" for o, c in zip(objects, configurations, strict=True)])
-    per_pose, n_pose = _best_elsewhere(won, keys)
+    per_pose, n_pose = best_elsewhere(won, keys)
     n = len(won)
     return {
         "scenes": n,

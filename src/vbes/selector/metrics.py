@@ -74,6 +74,27 @@ def selection(
     }
 
 
+def best_elsewhere(won: np.ndarray, groups: np.ndarray) -> tuple[int, int]:
+    """A chooser that knows more than a selector may, to judge the oracle by: per scene (row of
+    ``won [N, B]``, success per behavior) the behavior most successful on the *other* scenes of
+    its group (ties: library order), e.g. the same object, or the same object pose. Returns its
+    successes and the number of scenes scored (those with another scene in their group)."""
+    won = np.asarray(won) > 0.5
+    groups = np.asarray(groups)
+    if won.ndim != 2 or groups.shape != won.shape[:1]:
+        raise ValueError(f"groups: expected one per scene ({won.shape[:1]}), got shape {groups.shape}")
+    total = scored = 0
+    for g in np.unique(groups):
+        rows = np.flatnonzero(groups == g)
+        if len(rows) < 2:
+            continue
+        sums = won[rows].sum(0)
+        for i in rows:
+            total += int(won[i, np.argmax(sums - won[i])])
+            scored += 1
+    return total, scored
+
+
 def average_precision(scores: np.ndarray, matched: np.ndarray, n_objects: int) -> float:
     """AP of ranked detections (``matched``: the detection is the first to hit an object above
     the IoU threshold), all-point interpolated, over ``n_objects`` ground-truth objects."""
