@@ -17,7 +17,7 @@ import numpy as np
 
 from vbes.data.dataset import SceneDataset
 from vbes.data.store import SceneStore
-from vbes.selector.metrics import best_elsewhere
+from vbes.selector.metrics import best_elsewhere, selection
 
 
 def ceilings(path: str, split: str | None) -> dict[str, float]:
@@ -25,17 +25,21 @@ def ceilings(path: str, split: str | None) -> dict[str, float]:
     data = SceneDataset(path, split=split)
     full = (data.label_mask > 0.5).all(1)
     won = (data.labels > 0.5)[full]
+    base = selection(won.astype(float), won, np.ones_like(won), data.behaviors)  # oracle, best single
     objects = np.asarray(data.objects)[full]
     configurations = SceneStore.open(path).array("scenes/configuration")[:][data.scenes][full]
-    hindsight = sum(int(won[objects == o][:, won[objects == o].mean(0).argmax()].sum()) for o in np.unique(objects))
+    hindsight = 0
+    for o in np.unique(objects):
+        mine = won[objects == o]
+        hindsight += int(mine[:, mine.mean(0).argmax()].sum())
     per_object, n_object = best_elsewhere(won, objects)
-    keys = np.array([f"{o}/{c}" for o, c in zip(objects, configurations, strict=True)])
-    per_pose, n_pose = best_elsewhere(won, keys)
+    poses = np.array([f"{o}/{c}" for o, c in zip(objects, configurations, strict=True)])
+    per_pose, n_pose = best_elsewhere(won, poses)
     n = len(won)
     return {
         "scenes": n,
-        "oracle": won.any(1).mean(),
-        "best single": won[:, won.mean(0).argmax()].mean(),
+        "oracle": base.get("oracle", 0.0),
+        "best single": base.get("best_single", 0.0),
         "per object, hindsight": hindsight / max(n, 1),
         "per object, leave one out": per_object / max(n_object, 1),
         "per configuration, leave one out": per_pose / max(n_pose, 1),
