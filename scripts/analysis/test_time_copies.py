@@ -16,7 +16,7 @@ import torch
 from vbes.behaviors.base import mirror_permutation, turn_sources
 from vbes.selector.checkpoint import load_net
 from vbes.selector.data import Concat, collate, mirror_item, open_data, to_batch, turn_item
-from vbes.selector.metrics import choose
+from vbes.selector.metrics import selection
 
 #: copy index v: v % 4 quarter turns, mirrored first where v >= 4
 AVERAGES = {"plain": [0], "mirror": [0, 4], "turns": [0, 1, 2, 3], "half turn": [0, 2], "all eight": list(range(8))}
@@ -67,13 +67,12 @@ def copy_scores(ckpt: str, store: str, split: str) -> dict:
 
 def selections(s: dict) -> dict[str, tuple[int, int, int]]:
     """Average name -> (selected successes, oracle successes, scenes with every behavior tried)."""
-    full = s["m"].all(1)
     out = {}
     for name, copies in AVERAGES.items():
         q = np.nan_to_num(np.nanmean(s["p"][:, copies], axis=1), nan=0.0)
-        chosen = choose(q, s["prior"], s["margin"])
-        won = s["y"][np.arange(len(chosen)), chosen]
-        out[name] = (int(won[full].sum()), int(s["y"][full].any(1).sum()), int(full.sum()))
+        sel = selection(q, s["y"], s["m"], s["behaviors"], s["prior"], s["margin"])
+        n = sel["scenes"]
+        out[name] = (round(sel.get("selection", 0.0) * n), round(sel.get("oracle", 0.0) * n), n)
     return out
 
 
