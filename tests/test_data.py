@@ -468,38 +468,6 @@ def test_held_out_objects_keep_their_validation_views_while_training_redraws(con
     assert drawn(splits.train) != train and drawn(splits.val) == val
 
 
-def test_configuration_pooled_labels_are_the_pose_mean_for_training_only(config, tmp_path):
-    """label_pool configuration: each scene's label is its behavior's success over every trial of
-    every scene of the same configuration (hand count from the raw trial table), tried where any
-    of them tried it; held-out scenes keep their own labels; a misspelled pool is refused."""
-    from vbes.selector.data import label_table, open_data
-
-    store = tmp_path / "poses"
-    collect(replace(config, split="train", scenes_per_configuration=3), store, workers=1, progress=False)
-    own, pooled = SceneDataset(store), SceneDataset(store, label_pool="configuration")
-    st = SceneStore.open(store)
-    conf, beh, suc = (st.array(k)[:][own.scenes] for k in ("scenes/configuration", "trials/behavior", "trials/success"))
-    for i in range(len(own)):
-        same = conf == conf[i]
-        for b in range(len(own.behaviors)):
-            hits = suc[same][beh[same] == b].astype(bool)
-            assert pooled.label_mask[i, b] == float(hits.size > 0)
-            assert pooled.labels[i, b] == pytest.approx(hits.mean() if hits.size else 0.0)
-    assert (pooled.label_mask > own.label_mask).any()  # 2 of 3 behaviors per scene: the pose tried more
-    assert pooled[0]["labels"].tolist() == pooled.labels[0].tolist()
-
-    splits = open_data(str(store), views=2, val_fraction=0.25, label_pool="configuration")
-    labels, _ = label_table(splits.train)
-    rows = {s: i for i, s in enumerate(own.scenes)}
-    train_rows = [rows[splits.train[i]["scene"]] for i in range(len(splits.train))]
-    np.testing.assert_array_equal(labels, pooled.labels[train_rows])
-    for i in range(len(splits.val)):
-        item = splits.val[i]
-        np.testing.assert_array_equal(item["labels"], own.labels[rows[item["scene"]]])
-    with pytest.raises(ConfigError, match="label_pool"):
-        SceneDataset(store, label_pool="pose")
-
-
 def _config_with(library: Path) -> CollectConfig:
     return CollectConfig(
         catalogue="push-tiny",

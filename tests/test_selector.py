@@ -753,8 +753,6 @@ def test_commands_train_predict_picture_and_bench(scenes, tmp_path, capsys):
     assert "baseline" in printed and "samples/s" in printed and "of the matmul rate" in printed
     with pytest.raises(ConfigError, match="sim:CATALOGUE"):
         run_cli(["train", "selector", "--data", str(tmp_path / "none"), "--preset", "tiny", "--out", str(out)])
-    with pytest.raises(ConfigError, match=r"^label_pool 'configuration': pooling by configuration needs scene stores"):
-        run_cli(["train", "selector", "--data", "sim:grasp-tiny:4", "--label-pool", "configuration", "--out", str(out)])
 
 
 def test_presets_have_the_documented_shapes():

@@ -290,13 +290,7 @@ def reproduce(
         from vbes.selector.data import open_data
         from vbes.selector.train import train_selector
 
-        data = open_data(
-            str(store),
-            train_config.views_per_scene,
-            train_config.val_fraction,
-            train_config.seed,
-            label_pool=train_config.label_pool,
-        )
+        data = open_data(str(store), train_config.views_per_scene, train_config.val_fraction, train_config.seed)
         summary = train_selector(train_config, data, selector_dir, progress=progress)
         best = (summary.get("best") or {}).get("metrics", {})
         return {k: best.get(k) for k in ("selection", "oracle", "best_single", "auc", "view_invariance")}
@@ -318,13 +312,7 @@ def reproduce(
         from vbes.selector.data import open_data
         from vbes.selector.train import train_selector
 
-        data = open_data(
-            str(store),
-            train_config.views_per_scene,
-            train_config.val_fraction,
-            train_config.seed,
-            label_pool=train_config.label_pool,
-        )
+        data = open_data(str(store), train_config.views_per_scene, train_config.val_fraction, train_config.seed)
         result = {}
         for run in runs:
             summary = train_selector(run.config, data, run.out, init=run.init, progress=progress)

@@ -34,11 +34,6 @@ class SceneDataset(Dataset):
     ``labels`` float32 [N] (mean success of each behavior's trials on the scene),
     ``label_mask`` float32 [N] (1 where tried), ``view_ids`` int64 [S], and ``category``,
     ``object`` (str), ``scene`` (int, the store's scene index).
-
-    ``label_pool``: "scene" (the above) or "configuration": each label is the mean over the
-    trials of every scene of the same configuration (object, scale and yaw; its scenes differ
-    by table position), a less noisy estimate of a behavior's success on that pose than one
-    trial, and the mask is 1 where any of those scenes tried it.
     """
 
     def __init__(
@@ -48,7 +43,6 @@ class SceneDataset(Dataset):
         views: int | None = 3,
         seed: int = 0,
         view_ids: list[int] | None = None,
-        label_pool: str = "scene",
     ):
         self.path = Path(path)
         store = SceneStore.open(self.path)
@@ -58,7 +52,6 @@ class SceneDataset(Dataset):
         self.library: LibrarySpec = from_dict(LibrarySpec, h["library"], f"{self.path}: library")
         n_views = h["views"]
         require(split in (None, *SPLITS), "split", "None, 'train' or 'test'", split)
-        require(label_pool in ("scene", "configuration"), "label_pool", "scene or configuration", label_pool)
         if view_ids is not None:
             ids = [int(v) for v in view_ids]
             require(
@@ -93,10 +86,6 @@ class SceneDataset(Dataset):
         rows = np.repeat(np.arange(len(keep)), behavior.shape[1])
         np.add.at(counts, (rows, behavior.ravel()), 1.0)
         np.add.at(wins, (rows, behavior.ravel()), success.ravel().astype(np.float64))
-        if label_pool == "configuration" and len(keep):
-            pose = np.stack([store.array("scenes/split")[:][keep], store.array("scenes/configuration")[:][keep]], 1)
-            _, group = np.unique(pose, axis=0, return_inverse=True)
-            wins, counts = _pooled(wins, group.ravel()), _pooled(counts, group.ravel())
         self.label_mask = (counts > 0).astype(np.float32)
         self.labels = np.divide(wins, counts, out=np.zeros_like(wins), where=counts > 0).astype(np.float32)
         self._store: SceneStore | None = None
@@ -148,13 +137,6 @@ class SceneDataset(Dataset):
         state = dict(self.__dict__)
         state["_store"] = None
         return state
-
-
-def _pooled(per_scene: np.ndarray, group: np.ndarray) -> np.ndarray:
-    """Rows ``[S, N]`` summed within each group, each scene given its group's sum."""
-    total = np.zeros((int(group.max()) + 1, per_scene.shape[1]), dtype=per_scene.dtype)
-    np.add.at(total, group, per_scene)
-    return total[group]
 
 
 def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:

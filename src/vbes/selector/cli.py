@@ -44,7 +44,6 @@ def _train_config(args: argparse.Namespace):
         "mirror": args.mirror,
         "turn": args.turn,
         "sample": args.sample,
-        "label_pool": args.label_pool,
         "choice_margin": args.choice_margin,
         "val_every": args.val_every,
         "seed": args.seed,
@@ -69,13 +68,7 @@ def _cmd_train_selector(args: argparse.Namespace) -> int:
     _threads(args)
     config = _train_config(args)
     data = open_data(
-        args.data,
-        config.views_per_scene,
-        config.val_fraction,
-        config.seed,
-        not args.no_progress,
-        args.val_data,
-        config.label_pool,
+        args.data, config.views_per_scene, config.val_fraction, config.seed, not args.no_progress, args.val_data
     )
     init = Path(args.init) if args.init else None
     summary = train_selector(config, data, Path(args.out), init=init, progress=not args.no_progress)
@@ -356,14 +349,6 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         help="scenes: draw every training scene equally often; objects: every training object "
         "equally often, then one of its scenes, so objects with fewer scenes weigh as much "
         "(default: the preset's; scenes)",
-    )
-    tr.add_argument(
-        "--label-pool",
-        choices=["scene", "configuration"],
-        default=None,
-        help="training labels: scene, each behavior's outcome on the scene; configuration, its "
-        "mean outcome over every scene of the same object pose (they differ by table position), "
-        "less noisy than one trial; validation keeps each scene's own (default: the preset's; scene)",
     )
     _choice_margin_option(tr, "the preset's")
     tr.add_argument("--seed", type=int, default=None, help="seed (default: 0)")

@@ -151,11 +151,6 @@ class TrainConfig:
     objects, every training object equally likely, then one of its scenes, so an object
     collected with fewer scenes (another catalogue seed, another machine) weighs as much as
     the others."""
-    label_pool: Literal["scene", "configuration"] = "scene"
-    """Training labels: scene, each behavior's outcome on the scene itself (one trial per
-    behavior in the default collections: the paper); configuration, its mean outcome over all
-    scenes of the same object pose (object, scale, yaw; they differ by table position), a less
-    noisy estimate of its success there. Validation always scores each scene's own outcomes."""
     steps: int = 3000
     time_limit_min: float | None = None
     """Stop (checkpointed, resumable) once training has run this long."""
@@ -201,7 +196,6 @@ class TrainConfig:
         require(self.mirror in ("off", "on", "auto"), "mirror", "off, on or auto", self.mirror)
         require(self.turn in ("off", "on", "auto"), "turn", "off, on or auto", self.turn)
         require(self.sample in ("scenes", "objects"), "sample", "scenes or objects", self.sample)
-        require(self.label_pool in ("scene", "configuration"), "label_pool", "scene or configuration", self.label_pool)
         margin = self.choice_margin
         require(0 <= margin < 1, "choice_margin", "a probability margin in [0, 1)", margin)
         require(self.crop_jitter >= 0, "crop_jitter", "a std >= 0 (metres)", self.crop_jitter)

@@ -290,21 +290,15 @@ def open_data(
     seed: int = 0,
     progress: bool = True,
     val_spec: str | None = None,
-    label_pool: str = "scene",
 ) -> DataSplits:
     """Training data named on the command line: ``sim:CATALOGUE[:SCENES]`` renders scenes straight
     from the simulator (synthetic labels; for development and tests), anything else is a scene
     store written by ``vbes collect``, or several of one library separated by commas, read with
     ``views`` views drawn per item. ``val_spec``: other stores (e.g. the test split collected
-    with every behavior) to validate on. ``label_pool``: the training scenes' labels (per scene
-    or per configuration, :class:`vbes.data.SceneDataset`); held-out scenes keep their own."""
+    with every behavior) to validate on."""
     if spec.startswith("sim:"):
         if val_spec is not None:
             raise ConfigError("--val-data: validation stores go with scene stores in --data, not sim:")
-        if label_pool != "scene":
-            raise ConfigError(
-                f"label_pool {label_pool!r}: pooling by configuration needs scene stores in --data, not sim:"
-            )
         from vbes.selector.simdata import SimSceneConfig, sim_splits
 
         parts = spec.split(":")
@@ -319,11 +313,9 @@ def open_data(
     if val_spec is not None:
         val = _stores(val_spec, "--val-data", like=train[0])
         count = min(views, *(int(s.header["views"]) for s in train + val))
-        fit = _datasets(train, None, count, seed, label_pool)
-        return _splits(fit, _datasets(val, None, count, seed + 1), train[0])
+        return _splits(_datasets(train, None, count, seed), _datasets(val, None, count, seed + 1), train[0])
     count = min(views, *(int(s.header["views"]) for s in train))
-    fit = _datasets(train, "train", count, seed, label_pool)
-    splits: Any = _splits(fit, _datasets(train, "test", count, seed + 1), train[0])
+    splits: Any = _splits(_datasets(train, "train", count, seed), _datasets(train, "test", count, seed + 1), train[0])
     if len(splits.val) == 0:
         kept, held = split_by_object(splits.train.objects, val_fraction, seed)
         # a dataset of its own: training's set_epoch must not redraw the validation views
@@ -366,10 +358,10 @@ def _stores(spec: str, flag: str, like: Any = None) -> list[Any]:
     return stores
 
 
-def _datasets(stores: list[Any], split: str | None, views: int, seed: int, label_pool: str = "scene") -> SceneSource:
+def _datasets(stores: list[Any], split: str | None, views: int, seed: int) -> SceneSource:
     from vbes.data import SceneDataset
 
-    sets = [SceneDataset(s.path, split=split, views=views, seed=seed, label_pool=label_pool) for s in stores]
+    sets = [SceneDataset(s.path, split=split, views=views, seed=seed) for s in stores]
     return sets[0] if len(sets) == 1 else Concat(sets)
 
 
