@@ -337,13 +337,22 @@ def test_classical_box_from_depth_recovers_a_box_on_the_table():
         np.array([true_h[0] * 0.8, [0.01, 0.01, 0.01], [0.02, 0.02, 0.02]]),
         np.array([0.9, 0.5, 0.2]),
     )
-    refined = refine_with_depth(guesses, t(depth), t(K), t(pose), TABLE_Z)
+    refined = refine_with_depth(guesses, t(depth), t(K), t(pose), GRID, TABLE_Z)
     iou = box_iou(t(refined.center), t(refined.half_extents), t(true_c), t(true_h))[:, 0]
     before = box_iou(t(guesses.center[:1]), t(guesses.half_extents[:1]), t(true_c), t(true_h))[0, 0]
     assert float(iou[0]) > 0.8 > float(before) and float(iou[1]) == 0.0
     np.testing.assert_allclose(refined.center[0], found.center[0], atol=1e-6)
     np.testing.assert_array_equal(refined.center[2], guesses.center[2])
     np.testing.assert_array_equal(refined.score, guesses.score)
+    # a long thin object (a knife, 0.24 m) whose detection covers only one end gets its whole
+    # extent, which the grown box alone (0.03 m per side) could not reach
+    lo, hi = (-0.12, -0.015, TABLE_Z), (0.12, 0.015, TABLE_Z + 0.03)
+    _, depth, K, pose = scene_views(4, seed=3, size=(96, 96), box=(lo, hi))
+    true_c, true_h = (np.add(lo, hi) / 2)[None], (np.subtract(hi, lo) / 2)[None]
+    end = Boxes(np.array([[-0.09, 0.0, TABLE_Z + 0.015]]), np.array([[0.03, 0.015, 0.015]]), np.ones(1))
+    whole = refine_with_depth(end, t(depth), t(K), t(pose), GRID, TABLE_Z)
+    iou = float(box_iou(t(whole.center), t(whole.half_extents), t(true_c), t(true_h))[0, 0])
+    assert iou > 0.8 and whole.half_extents[0, 0] > 0.11
 
 
 @pytest.mark.parametrize("batch", [1, 2])

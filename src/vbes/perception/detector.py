@@ -151,10 +151,12 @@ def box_from_depth(
     return _cluster_box(points.reshape(-1, 3), valid.reshape(-1), region, table_z, margin, cell)
 
 
-def _cluster_box(
+def _clusters(
     points: Tensor, valid: Tensor, region: VoxelGrid, table_z: float, margin: float, cell: float
-) -> Boxes | None:
-    """:func:`box_from_depth` on already unprojected points ``[N, 3]`` (``valid [N]``)."""
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The points ``[N, 3]`` (``valid [N]``) inside ``region`` and ``margin`` above the table,
+    and the label of each one's cluster on a ``cell``-sized grid (26-connected, labels from 1);
+    None when no point is left."""
     from scipy import ndimage
 
     lo = (region.lo[0], region.lo[1], max(region.lo[2], table_z + margin))
@@ -167,32 +169,53 @@ def _cluster_box(
     index = index.numpy()[keep]
     occupied = np.zeros(fine.num_voxels, dtype=bool)
     occupied[index] = True
-    labels, n = ndimage.label(occupied.reshape(fine.shape), structure=np.ones((3, 3, 3)))
-    point_labels = labels.reshape(-1)[index]
-    best = np.bincount(point_labels, minlength=n + 1)[1:].argmax() + 1
-    pts = points.numpy()[keep][point_labels == best]
+    labels, _ = ndimage.label(occupied.reshape(fine.shape), structure=np.ones((3, 3, 3)))
+    return points.numpy()[keep], labels.reshape(-1)[index]
+
+
+def _bounds(pts: np.ndarray, table_z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centre and half extents of the box of ``pts`` down to the table (the object rests on it;
+    its points below the margin went with the table's)."""
     bmin, bmax = pts.min(0), pts.max(0)
-    bmin[2] = table_z  # it rests on the table; its points below the margin went with the table's
-    return Boxes(((bmin + bmax) / 2)[None], ((bmax - bmin) / 2)[None], np.ones(1))
+    bmin[2] = table_z
+    return (bmin + bmax) / 2, (bmax - bmin) / 2
+
+
+def _cluster_box(
+    points: Tensor, valid: Tensor, region: VoxelGrid, table_z: float, margin: float, cell: float
+) -> Boxes | None:
+    """:func:`box_from_depth` on already unprojected points ``[N, 3]`` (``valid [N]``)."""
+    found = _clusters(points, valid, region, table_z, margin, cell)
+    if found is None:
+        return None
+    pts, labels = found
+    center, half = _bounds(pts[labels == np.bincount(labels)[1:].argmax() + 1], table_z)
+    return Boxes(center[None], half[None], np.ones(1))
 
 
 def refine_with_depth(
-    boxes: Boxes, depth: Tensor, K: Tensor, world_T_cam: Tensor, table_z: float, grow: float = 0.03
+    boxes: Boxes,
+    depth: Tensor,
+    K: Tensor,
+    world_T_cam: Tensor,
+    region: VoxelGrid,
+    table_z: float,
+    grow: float = 0.03,
 ) -> Boxes:
-    """The detector's boxes tightened by the depth points: each box is replaced by the classical
-    box from depth (:func:`box_from_depth`, the views unprojected once for all boxes) searched
-    only inside it grown by ``grow`` metres per side, so the learned detector says where the
-    object is and the points say its extent; a box with no point inside stays as it was. Scores
-    are kept."""
+    """The detector's boxes fitted to the depth points: the views' points in ``region`` above
+    the table are clustered once as :func:`box_from_depth` does, and each box is replaced by the
+    bounds of the cluster with most points inside it grown by ``grow`` metres per side, so the
+    learned detector says which object and the points say its whole extent (a box that covers
+    one end of a knife gets all of the knife); a box with no point inside stays as it was.
+    Scores are kept."""
     points, valid = unproject_depth(depth.cpu(), K.cpu(), world_T_cam.cpu())
-    points, valid = points.reshape(-1, 3), valid.reshape(-1)
-    margin = 0.01
-    points = points[valid & (points[:, 2] >= table_z + margin)]  # the table's points, once for all boxes
-    valid = torch.ones(len(points), dtype=torch.bool)
     centers, halves = boxes.center.copy(), boxes.half_extents.copy()
+    found = _clusters(points.reshape(-1, 3), valid.reshape(-1), region, table_z, 0.01, 0.01)
+    if found is None:
+        return Boxes(centers, halves, boxes.score.copy())
+    pts, labels = found
     for i, (c, h) in enumerate(zip(boxes.center, boxes.half_extents, strict=True)):
-        lo, hi = tuple(float(v) for v in c - h - grow), tuple(float(v) for v in c + h + grow)
-        found = _cluster_box(points, valid, VoxelGrid(lo, hi, (1, 1, 1)), table_z, margin, 0.01)
-        if found is not None:
-            centers[i], halves[i] = found.center[0], found.half_extents[0]
+        near = np.all(np.abs(pts - c) <= h + grow, axis=1)
+        if near.any():
+            centers[i], halves[i] = _bounds(pts[labels == np.bincount(labels[near]).argmax()], table_z)
     return Boxes(centers, halves, boxes.score.copy())

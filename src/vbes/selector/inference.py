@@ -122,7 +122,7 @@ class Selector:
                 source = "detector"
                 if box_source == "detector+depth":
                     v = (batch.depth[0], batch.K[0], batch.world_T_cam[0])
-                    detections, source = refine_with_depth(detections, *v, self._table_z), box_source
+                    detections, source = refine_with_depth(detections, *v, self.net.memory, self._table_z), box_source
                 found = detections
             if found is None:  # nothing above the table: score the table centre
                 center, half, source = np.asarray(self.net.config.table_top_center), np.zeros(3), "table"

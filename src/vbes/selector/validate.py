@@ -66,7 +66,7 @@ def _boxes(net: SelectorNet, out: Any, batch: SceneBatch, sums: dict, detections
             detections["hits"] += list(hit & (np.cumsum(hit) == 1))
             detections["scores"] += list(boxes[b].score)
             best = Boxes(boxes[b].center[:1], boxes[b].half_extents[:1], boxes[b].score[:1])
-            refined = refine_with_depth(best, *views, _table_z(net))
+            refined = refine_with_depth(best, *views, net.memory, _table_z(net))
             sums["refined_iou"].append(float(_iou_with(refined, center, half)[0]))
             centers["detected"].append(boxes[b].center[0])
             centers["refined"].append(refined.center[0])
