@@ -398,8 +398,8 @@ def add_commands(sub: Any) -> Any:
         "--box",
         choices=["detector+depth", "detector", "depth", "gt"],
         default="detector+depth",
-        help="where the box comes from: the learned detector's box tightened by the depth points inside "
-        "it, the detector's box as it is, the classical box from depth, or the scene's true box "
+        help="where the box comes from: the learned detector's box fitted to the depth cluster it "
+        "lands on, the detector's box as it is, the classical box from depth, or the scene's true box "
         "(default: detector+depth)",
     )
     pr.add_argument("--library", default=None, help="with --views: refuse a checkpoint of another library")

@@ -93,8 +93,9 @@ class Selector:
         """Rank the behaviors for the object in ``views`` (a list of :class:`vbes.sim.View`, or a
         mapping with the item arrays rgb, depth, intrinsics, world_T_cam). Without ``box``
         (centre, half-extents) the object is found by the learned detector, its boxes then
-        tightened by the depth points inside them (``"detector+depth"``, the default: IoU 0.66 ->
-        0.93 and the selection success of the true box, BENCHMARKS.md); ``"detector"``: its boxes
+        fitted to the depth cluster each lands on (``"detector+depth"``, the default: grasp test
+        IoU 0.72 -> 0.97, push 0.38 -> 0.84, and the selection success of the true box,
+        BENCHMARKS.md); ``"detector"``: its boxes
         as they are; ``"depth"``: the classical box from depth (the detector if that finds none).
         A 2D-feature network has no detector: it always takes the box from depth."""
         start = time.perf_counter()
