@@ -544,12 +544,14 @@ def test_predict_ranks_every_behavior_from_any_box_source(scenes):
         torch.as_tensor(item["box_half_extents"][None]),
     )
     assert float(iou) > 0.5
-    # the untrained detector's boxes, tightened by the points inside them (grown 3 cm)
+    # the untrained detector's boxes, fitted to the depth cluster each lands on
     refined = selector.predict(views_of(item))  # the default
     assert refined.box_source == "detector+depth" and len(refined.detections.center) == len(detected.detections.center)
     views = view_batch(*(torch.as_tensor(np.asarray(item[k][:3])[None]) for k in VIEW_KEYS))
     table_z = float(config.model.table_top_center[2])
-    direct = refine_with_depth(detected.detections, views.depth[0], views.K[0], views.world_T_cam[0], table_z)
+    direct = refine_with_depth(
+        detected.detections, views.depth[0], views.K[0], views.world_T_cam[0], selector.net.memory, table_z
+    )
     for a, b in ((refined.detections.center, direct.center), (refined.box_half_extents, direct.half_extents[0])):
         np.testing.assert_allclose(a, b, atol=1e-6)
     np.testing.assert_array_equal(refined.detections.score, detected.detections.score)
