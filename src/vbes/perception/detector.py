@@ -148,7 +148,12 @@ def box_from_depth(
     cluster with most points. ``depth [S, H, W]``, ``K [S, 3, 3]``, ``world_T_cam [S, 4, 4]``;
     None when no point is left."""
     points, valid = unproject_depth(depth.cpu(), K.cpu(), world_T_cam.cpu())
-    return _cluster_box(points.reshape(-1, 3), valid.reshape(-1), region, table_z, margin, cell)
+    found = _clusters(points.reshape(-1, 3), valid.reshape(-1), region, table_z, margin, cell)
+    if found is None:
+        return None
+    pts, labels = found
+    center, half = _bounds(pts[labels == np.bincount(labels)[1:].argmax() + 1], table_z)
+    return Boxes(center[None], half[None], np.ones(1))
 
 
 def _clusters(
@@ -179,18 +184,6 @@ def _bounds(pts: np.ndarray, table_z: float) -> tuple[np.ndarray, np.ndarray]:
     bmin, bmax = pts.min(0), pts.max(0)
     bmin[2] = table_z
     return (bmin + bmax) / 2, (bmax - bmin) / 2
-
-
-def _cluster_box(
-    points: Tensor, valid: Tensor, region: VoxelGrid, table_z: float, margin: float, cell: float
-) -> Boxes | None:
-    """:func:`box_from_depth` on already unprojected points ``[N, 3]`` (``valid [N]``)."""
-    found = _clusters(points, valid, region, table_z, margin, cell)
-    if found is None:
-        return None
-    pts, labels = found
-    center, half = _bounds(pts[labels == np.bincount(labels)[1:].argmax() + 1], table_z)
-    return Boxes(center[None], half[None], np.ones(1))
 
 
 def refine_with_depth(
