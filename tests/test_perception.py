@@ -201,50 +201,6 @@ def test_lift_of_a_plane_seen_from_above():
     assert not in_image[:, 0, 0].any() and not occ[:, 0, 0].any() and not free[:, 0, 0].any()
 
 
-def test_point_offsets_match_a_per_cell_reference():
-    """Each occupied cell's offset is the mean of its surface points minus its centre, in cells;
-    empty cells 0; the network input gains the 3 channels between colour and free."""
-    rgb, depth, K, pose = scene_views(2, seed=4)
-    image = t(rgb).permute(0, 3, 1, 2)[None] / 255.0
-    lifted = tg.lift_views(t(depth)[None], t(K)[None], t(pose)[None], GRID, image, offsets=True)
-    plain = tg.lift_views(t(depth)[None], t(K)[None], t(pose)[None], GRID, image)
-    assert plain.offsets is None and torch.equal(lifted.features, plain.features)
-    centres = GRID.centers().numpy()
-    for s in range(2):
-        pts = geometry.unproject_depth(depth[s], K[s], pose[s])
-        ijk = np.floor((pts - GRID.lo) / GRID.voxel_size).astype(int)
-        ok = np.all((ijk >= 0) & (ijk < GRID.counts_xyz), axis=1)
-        sums, counts = np.zeros((*GRID.shape, 3)), np.zeros(GRID.shape)
-        np.add.at(sums, (ijk[ok, 2], ijk[ok, 1], ijk[ok, 0]), pts[ok])
-        np.add.at(counts, (ijk[ok, 2], ijk[ok, 1], ijk[ok, 0]), 1)
-        ref = (sums / np.maximum(counts, 1)[..., None] - centres) / GRID.voxel_size * (counts > 0)[..., None]
-        got = lifted.offsets[0, s].permute(1, 2, 3, 0).numpy()
-        np.testing.assert_allclose(got, ref, atol=1e-4)
-        assert np.abs(got).max() <= 0.5 + 1e-5 and np.abs(got[counts > 0]).max() > 0.1
-    stacked = lifted.stacked()
-    assert stacked.shape == (1, 2, 8, *GRID.shape)
-    torch.testing.assert_close(stacked[:, :, 4:7], lifted.offsets)
-    torch.testing.assert_close(stacked[:, :, 7:], lifted.free)
-
-
-def test_point_offsets_place_a_plane_within_its_cell():
-    """Two planes in the same 5 cm layer are the same to occupancy; their z offsets tell them
-    apart at the millimetre: (plane height - cell centre) / cell."""
-    grid = tg.VoxelGrid.around((0.0, 0.0, 0.0), (0.8, 0.8, 0.4), (8, 16, 16))  # layer 4 is [0, 5] cm
-    K = geometry.intrinsics_from_fovy(20.0, 32, 32)
-    pose = geometry.look_at([0, 0, 1.0], [0, 0, 0])
-    lifts = []
-    for height in (0.010, 0.016):
-        depth = np.full((1, 1, 32, 32), 1.0 - height, dtype=np.float32)
-        lifts.append(tg.lift_views(t(depth), t(K)[None, None], t(pose)[None, None], grid, offsets=True))
-    low, high = lifts
-    assert torch.equal(low.occupied, high.occupied) and low.occupied[0, 0, 0, 4].sum() > 0
-    for lifted, height in zip(lifts, (0.010, 0.016), strict=True):
-        occ = lifted.occupied[0, 0, 0] > 0
-        dz = lifted.offsets[0, 0, 2][occ].numpy()
-        np.testing.assert_allclose(dz, (height - 0.025) / 0.05, atol=1e-4)
-
-
 def test_fusion_is_the_valid_weighted_mean():
     rng = np.random.default_rng(5)
     values = rng.normal(size=(2, 3, 4, 2, 3, 3))
@@ -304,12 +260,11 @@ def test_project_grid_samples_the_field_along_the_query_rays():
     assert float(n0) == pytest.approx(zs.min(), abs=1e-5) and float(f0) == pytest.approx(zs.max(), abs=1e-5)
 
 
-@pytest.mark.parametrize("fusion, offsets", [("input", False), ("features", False), ("input", True)])
-def test_grnn_gives_unit_features_on_the_grid_and_is_differentiable(fusion, offsets):
+@pytest.mark.parametrize("fusion", ["input", "features"])
+def test_grnn_gives_unit_features_on_the_grid_and_is_differentiable(fusion):
     rgb, depth, K, pose = scene_views(2, seed=7)
-    config = GRNNConfig(channels=(4, 8, 8), feature_dim=6, up_levels=2, fusion=fusion, point_offsets=offsets)
+    config = GRNNConfig(channels=(4, 8, 8), feature_dim=6, up_levels=2, fusion=fusion)
     net = GRNN(GRID, config)
-    assert net.encoder.down[0][0].in_channels == (8 if offsets else 5)
     image = (t(rgb).permute(0, 3, 1, 2)[None] / 255.0).requires_grad_(True)
     scene = net(image, t(depth)[None], t(K)[None], t(pose)[None])
     assert scene.features.shape == (1, 6, 4, 8, 8) and scene.grid.shape == (4, 8, 8)

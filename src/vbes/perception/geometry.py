@@ -220,9 +220,6 @@ class Lifted:
     """1 where the cell centre lies in front of the view's depth surface (and is not occupied)."""
     features: Tensor
     """Mean per-pixel features (colour) of the surface points in the cell, 0 elsewhere."""
-    offsets: Tensor | None = None
-    """Mean position of the cell's surface points relative to its centre, in cells (each axis
-    in [-0.5, 0.5], ``x, y, z`` order), 0 in empty cells; None unless asked for."""
 
     @property
     def observed(self) -> Tensor:
@@ -230,10 +227,8 @@ class Lifted:
         return torch.clamp(self.occupied + self.free, max=1.0)
 
     def stacked(self) -> Tensor:
-        """The network input per view: ``[occupancy, occupancy * features, free]`` and, where
-        lifted, the point offsets after the features."""
-        extra = [] if self.offsets is None else [self.offsets]
-        return torch.cat([self.occupied, self.features, *extra, self.free], dim=2)
+        """The network input per view: ``[occupancy, occupancy * features, free]``."""
+        return torch.cat([self.occupied, self.features, self.free], dim=2)
 
 
 def surface_tolerance(grid: VoxelGrid) -> float:
@@ -249,7 +244,6 @@ def lift_views(
     grid: VoxelGrid,
     features: Tensor | None = None,
     tolerance: float | None = None,
-    offsets: bool = False,
 ) -> Lifted:
     """Visibility-aware lift of each view into ``grid``.
 
@@ -257,30 +251,19 @@ def lift_views(
     ``features [B, S, C, H, W]`` (colour in [0, 1], or 2D CNN features at image resolution).
     A cell is *occupied* when a surface point of the view falls in it, *free* when its centre
     projects inside the image with a z-depth smaller than the depth there minus ``tolerance``
-    (it lies between the camera and the surface), *unseen* otherwise. ``offsets``: also the mean
-    position of each cell's surface points relative to its centre, in cells, so that geometry
-    finer than a cell (a plate's rim, its foot) is not rounded away.
+    (it lies between the camera and the surface), *unseen* otherwise.
     """
     b, s, h, w = depth.shape
     points, valid = unproject_depth(depth, K, world_T_cam)
     values = None if features is None else features.flatten(-2).transpose(-1, -2)
-    c = 0 if values is None else values.shape[-1]
-    if offsets:
-        values = points if values is None else torch.cat([values, points], dim=-1)
     counts, sums = voxelize(points, valid, grid, values)
     occupied = (counts > 0).to(depth.dtype)
-    means = None if sums is None else sums / counts.clamp(min=1.0)
-    if means is None or c == 0:
+    if sums is None:
         feats = torch.zeros(b, s, 0, *grid.shape, dtype=depth.dtype, device=depth.device)
     else:
-        feats = means[:, :, :c]
-    centers = grid.centers(depth.device)
-    shift = None
-    if offsets and means is not None:
-        cell = torch.tensor(grid.voxel_size, dtype=depth.dtype, device=depth.device)
-        shift = (means[:, :, c:] - centers.movedim(-1, 0)) / cell.reshape(3, 1, 1, 1) * occupied
+        feats = sums / counts.clamp(min=1.0)
 
-    centers = centers.reshape(1, 1, -1, 3)
+    centers = grid.centers(depth.device).reshape(1, 1, -1, 3)
     uvz = project(K, world_T_cam, centers.expand(b, s, -1, -1))
     u, v, z = uvz.unbind(-1)
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (z > 1e-6)
@@ -291,7 +274,7 @@ def lift_views(
     surface = torch.where(torch.isfinite(surface) & (surface > 0), surface, torch.full_like(surface, math.inf))
     free = (inside & (z < surface - tol)).to(depth.dtype).reshape(b, s, 1, *grid.shape)
     free = free * (1.0 - occupied)
-    return Lifted(occupied=occupied, free=free, features=feats, offsets=shift)
+    return Lifted(occupied=occupied, free=free, features=feats)
 
 
 def occupancy_target(depth: Tensor, K: Tensor, world_T_cam: Tensor, grid: VoxelGrid) -> tuple[Tensor, Tensor]:

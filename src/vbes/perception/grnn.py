@@ -24,8 +24,6 @@ from vbes.perception.geometry import VoxelGrid, fuse_views, lift_views
 
 #: Input channels of a lifted view: occupancy, occupancy * rgb, free.
 LIFT_CHANNELS = 5
-#: Extra input channels with ``GRNNConfig.point_offsets``: the x, y, z offsets of the points.
-OFFSET_CHANNELS = 3
 
 
 @dataclass
@@ -61,9 +59,6 @@ class GRNNConfig:
     (the authors' 64^3 memory with a 32^3 feature grid)."""
     fusion: Literal["features", "input"] = "features"
     """Fuse views after the network (each view encoded; GRNN) or fuse the lifted inputs first."""
-    point_offsets: bool = False
-    """Also lift each cell's mean surface-point offset from its centre (3 channels, in cells):
-    the geometry finer than a cell, which occupancy and colour round away (off: the paper)."""
 
     def validate(self, field: str = "grnn") -> None:
         require(all(c > 0 for c in self.channels), f"{field}.channels", "positive channel counts", self.channels)
@@ -159,12 +154,11 @@ class GRNN(nn.Module):
         self.memory = memory
         self.config = config
         self.feature_grid = memory.coarsen(config.downsample)
-        self.encoder = Encoder3D(LIFT_CHANNELS + OFFSET_CHANNELS * config.point_offsets, config)
+        self.encoder = Encoder3D(LIFT_CHANNELS, config)
 
     def lift(self, rgb: Tensor, depth: Tensor, K: Tensor, world_T_cam: Tensor) -> tuple[Tensor, Tensor]:
-        """Lifted input ``[B, S, C, Z, Y, X]`` (C = 5, 8 with point offsets) and its observed
-        mask ``[B, S, 1, Z, Y, X]``."""
-        lifted = lift_views(depth, K, world_T_cam, self.memory, features=rgb, offsets=self.config.point_offsets)
+        """Lifted input ``[B, S, 5, Z, Y, X]`` and its observed mask ``[B, S, 1, Z, Y, X]``."""
+        lifted = lift_views(depth, K, world_T_cam, self.memory, features=rgb)
         return lifted.stacked(), lifted.observed
 
     def forward(
