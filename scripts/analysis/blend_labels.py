@@ -1,0 +1,52 @@
+"""Would a selector learn more from labels blended with the scene's pose? One trial per behavior
+and scene is a noisy label; ``scripts/analysis/label_noise.py`` measured the blend
+``(1 - w) own + w others`` (others: the mean of the other scenes of its configuration, the same
+object, scale and yaw elsewhere on the table) a better estimate of fresh trials than the own
+trial for w 0.2-0.3. This runs ``vbes train selector`` with the labels of the store named by
+``--blend-store`` blended so (patched here, not an option), e.g.:
+
+    python scripts/analysis/blend_labels.py --blend 0.25 --blend-store STORE train selector --data STORE ARGS...
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from vbes.cli import main
+from vbes.data import dataset
+from vbes.data.store import SceneStore
+
+
+def blended(labels: np.ndarray, mask: np.ndarray, configuration: np.ndarray, w: float) -> np.ndarray:
+    """``(1 - w) labels + w`` the mean label of the other scenes of each scene's configuration,
+    per behavior where they tried it (the own label where none did)."""
+    out = labels.astype(np.float64).copy()
+    for c in np.unique(configuration):
+        rows = np.flatnonzero(configuration == c)
+        wins, tried = (labels[rows] * mask[rows]).sum(0), mask[rows].sum(0)
+        for i in rows:
+            n = tried - mask[i]
+            others = np.divide(wins - labels[i] * mask[i], n, out=labels[i].astype(np.float64), where=n > 0)
+            out[i] = (1 - w) * labels[i] + w * others
+    return out.astype(labels.dtype)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--blend", type=float, required=True, help="w, the weight of the other scenes")
+    parser.add_argument("--blend-store", required=True, help="the store whose labels are blended")
+    args, rest = parser.parse_known_args()
+    target = Path(args.blend_store).resolve()
+    original = dataset.SceneDataset.__init__
+
+    def init(self, path, *a, **k) -> None:
+        original(self, path, *a, **k)
+        if Path(path).resolve() == target:
+            configuration = SceneStore.open(path).array("scenes/configuration")[:][self.scenes]
+            self.labels = blended(self.labels, self.label_mask, configuration, args.blend)
+            print(f"labels of {len(self.scenes)} scenes of {path} blended, w {args.blend}")
+
+    dataset.SceneDataset.__init__ = init
+    sys.exit(main(rest))
