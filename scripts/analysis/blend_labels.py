@@ -19,18 +19,24 @@ from vbes.data import dataset
 from vbes.data.store import SceneStore
 
 
-def blended(labels: np.ndarray, mask: np.ndarray, configuration: np.ndarray, w: float) -> np.ndarray:
-    """``(1 - w) labels + w`` the mean label of the other scenes of each scene's configuration,
-    per behavior where they tried it (the own label where none did)."""
-    out = labels.astype(np.float64).copy()
+def others_mean(labels: np.ndarray, mask: np.ndarray, configuration: np.ndarray) -> np.ndarray:
+    """Per scene and behavior the mean label of the *other* scenes of its configuration that
+    tried the behavior; NaN where none did (the scene is its configuration's only one)."""
+    out = np.full(labels.shape, np.nan)
     for c in np.unique(configuration):
         rows = np.flatnonzero(configuration == c)
         wins, tried = (labels[rows] * mask[rows]).sum(0), mask[rows].sum(0)
         for i in rows:
             n = tried - mask[i]
-            others = np.divide(wins - labels[i] * mask[i], n, out=labels[i].astype(np.float64), where=n > 0)
-            out[i] = (1 - w) * labels[i] + w * others
-    return out.astype(labels.dtype)
+            np.divide(wins - labels[i] * mask[i], n, out=out[i], where=n > 0)
+    return out
+
+
+def blended(labels: np.ndarray, mask: np.ndarray, configuration: np.ndarray, w: float) -> np.ndarray:
+    """``(1 - w) labels + w`` :func:`others_mean` (the own label where no other scene tried it)."""
+    others = others_mean(labels, mask, configuration)
+    others = np.where(np.isnan(others), labels, others)
+    return ((1 - w) * labels + w * others).astype(labels.dtype)
 
 
 if __name__ == "__main__":

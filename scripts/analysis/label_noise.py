@@ -16,6 +16,7 @@ An analysis of stored outcomes, no network:
 import argparse
 
 import numpy as np
+from blend_labels import others_mean
 
 from vbes.data.dataset import SceneDataset
 from vbes.data.store import SceneStore
@@ -51,8 +52,7 @@ def main() -> None:
     known = count > 0
     configuration = SceneStore.open(args.one_trial).array("scenes/configuration")[:][data.scenes]
     own = data.labels
-    index = np.arange(len(own))
-    others = np.stack([own[(configuration == configuration[i]) & (index != i)].mean(0) for i in index])
+    others = others_mean(own, np.ones_like(own), configuration)
     agree = ((own > 0.5) == (fresh > 0.5))[known].mean()
     print(
         f"{len(own)} scenes, {int(known.sum())} (scene, behavior) cells with {int(count.sum())} fresh trials; "

@@ -10,6 +10,7 @@ the slopes (success per metre) and the share of that residual's variance the pos
 import argparse
 
 import numpy as np
+from blend_labels import others_mean
 
 from vbes.data.dataset import SceneDataset
 from vbes.data.store import SceneStore
@@ -26,11 +27,7 @@ def main() -> None:
     if not (np.asarray(data.label_mask) > 0.5).all():
         raise SystemExit(f"{args.store}: not every behavior tried in every scene (collect with --all-behaviors)")
     y = np.asarray(data.labels, dtype=np.float64)
-    residual = np.full_like(y, np.nan)
-    for c in np.unique(configuration):
-        rows = np.flatnonzero(configuration == c)
-        if len(rows) > 1:
-            residual[rows] = y[rows] - (y[rows].sum(0) - y[rows]) / (len(rows) - 1)
+    residual = y - others_mean(y, np.ones_like(y), configuration)
     keep = ~np.isnan(residual[:, 0])
     design = np.c_[xy[keep] - xy[keep].mean(0), np.ones(int(keep.sum()))]
     print(
