@@ -14,8 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from vbes.cli import main
-from vbes.data import dataset
 from vbes.data.store import SceneStore
 
 
@@ -40,6 +38,9 @@ def blended(labels: np.ndarray, mask: np.ndarray, configuration: np.ndarray, w: 
 
 
 if __name__ == "__main__":
+    from vbes.cli import main
+    from vbes.data import dataset
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--blend", type=float, required=True, help="w, the weight of the other scenes")
     parser.add_argument("--blend-store", required=True, help="the store whose labels are blended")
