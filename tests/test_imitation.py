@@ -96,10 +96,22 @@ def test_bc_then_dagger_curve_and_outputs(image_run, store):
     assert [row["rollouts"] for row in curve] == ["expert", "learner"]
     # the experts replay their recorded successes (settling and MuJoCo are deterministic)
     assert curve[0]["success"] == 1.0 and curve[0]["episodes"] == summary["experts"]
-    steps = curve[0]["samples"] // curve[0]["episodes"]
-    assert steps == 50  # push episodes: every step of every expert episode is a sample
+    # every step of every expert episode is a sample: as many as the collection's own trials of
+    # those (behavior, seed) pairs took (an episode ends early where a push that reached the goal
+    # goes on to drop the object off the table, which depends on the platform's floating point)
+    st = SceneStore.open(store)
+    behavior, steps = st.array("trials/behavior")[:], st.array("trials/steps")[:]
+    chosen = {int(k): v for k, v in json.loads((out / "experts.json").read_text()).items()}
+    assert len(chosen) == curve[0]["episodes"]
+    stored = [int(steps[s, list(behavior[s]).index(b)]) for s, b in chosen.items()]
+    assert all(1 <= n <= 50 for n in stored)  # push episodes are 50 steps at most
+    assert curve[0]["samples"] == sum(stored)
     # DAgger aggregates the learner's states (its episodes end early where it pushes the object off)
-    assert curve[0]["samples"] + curve[1]["episodes"] <= curve[1]["samples"] <= 2 * curve[0]["samples"]
+    assert (
+        curve[0]["samples"] + curve[1]["episodes"]
+        <= curve[1]["samples"]
+        <= curve[0]["samples"] + 50 * curve[1]["episodes"]
+    )
     assert (out / "policy.pt").is_file() and (out / "curve.csv").read_text().count("\n") == 3
     net, config, grid = load_imitation(str(out / "policy.pt"))
     assert grid is None and config.inputs == "image" and (net.n_obs, net.n_act) == (38, 4)
