@@ -1,10 +1,16 @@
-"""File helpers every part shares: atomic writes and the machine-local cache folder."""
+"""File helpers every part shares: atomic writes, output folders that never destroy what they
+replace until the new one is whole, and the machine-local cache folder."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
 import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
+
+from vbes.config import ConfigError
 
 
 def atomic_write_bytes(path: Path, data: bytes, fsync: bool = False) -> None:
@@ -30,3 +36,95 @@ def atomic_write_bytes(path: Path, data: bytes, fsync: bool = False) -> None:
 def cache_dir() -> Path:
     """Where vbes keeps machine-local caches (``$VBES_CACHE_DIR``, default ``~/.cache/vbes``)."""
     return Path(os.environ.get("VBES_CACHE_DIR") or Path.home() / ".cache" / "vbes")
+
+
+#: Marker file naming the kind of output a vbes command made in a folder.
+MARKER = ".vbes-output"
+
+
+def output_kind(path: Path) -> str | None:
+    """The kind recorded in a folder's marker (see :func:`claim_folder`), or None."""
+    try:
+        return (Path(path) / MARKER).read_text().strip() or None
+    except OSError:
+        return None
+
+
+def mark_folder(path: Path, kind: str) -> None:
+    """Record that ``path`` holds a ``kind`` output of vbes (what :func:`claim_folder` checks)."""
+    atomic_write_bytes(Path(path) / MARKER, f"{kind}\n".encode())
+
+
+def claim_folder(
+    path: Path,
+    kind: str,
+    *,
+    overwrite: bool = False,
+    flag: str = "--out",
+    recognise: Callable[[Path], bool] | None = None,
+) -> Path:
+    """Check that ``path`` may receive a ``kind`` output, never destroying what it holds.
+
+    Accepted: a path that does not exist, an empty folder, or a folder marked as ``kind``
+    (or one ``recognise`` says is such an output, e.g. made before markers existed). Anything
+    else (a file, a folder of other content, another kind of vbes output) is a one-line
+    ConfigError unless ``overwrite``. Creates nothing and deletes nothing: callers write
+    beside and rename (:func:`staging_folder`) or mark the folder once they start writing."""
+    path = Path(path)
+    if overwrite or not (path.exists() or path.is_symlink()):
+        return path
+    if not path.is_dir():
+        raise ConfigError(
+            f"{flag} {path}: is a file, expected a folder for a {kind}; choose another {flag} or pass --overwrite"
+        )
+    have = output_kind(path)
+    if have == kind or (have is None and recognise is not None and recognise(path)):
+        return path
+    if have is None and not any(path.iterdir()):
+        return path
+    what = f"a {have}" if have else "files vbes did not write"
+    raise ConfigError(
+        f"{flag} {path}: holds {what}, not a {kind}; choose another {flag} or pass --overwrite to replace it"
+    )
+
+
+@contextlib.contextmanager
+def staging_folder(dest: Path, kind: str) -> Iterator[Path]:
+    """A new folder beside ``dest`` to write a whole output into; on success it is marked as
+    ``kind`` and renamed over ``dest`` (a previous output is replaced only then), on any error
+    it is removed and ``dest`` is left as it was."""
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=dest.parent, prefix=f".{dest.name}.staging-"))
+    try:
+        os.chmod(tmp, 0o755)
+        yield tmp
+        mark_folder(tmp, kind)
+        replace_path(tmp, dest)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def replace_path(new: Path, dest: Path) -> None:
+    """Move ``new`` to ``dest``, replacing a file or folder there only once ``new`` is in place
+    beside it (two renames on one file system; the old one is removed last)."""
+    new, dest = Path(new), Path(dest)
+    if not (dest.exists() or dest.is_symlink()):
+        os.rename(new, dest)
+        return
+    old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
+    if old.is_dir() and not old.is_symlink():
+        shutil.rmtree(old)
+    elif old.exists() or old.is_symlink():
+        old.unlink()
+    os.rename(dest, old)
+    try:
+        os.rename(new, dest)
+    except BaseException:
+        os.rename(old, dest)
+        raise
+    if old.is_dir() and not old.is_symlink():
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        old.unlink(missing_ok=True)

@@ -237,6 +237,12 @@ class ImitationBehavior(Behavior):
     needs_views: ClassVar[bool] = True
     params: ImitationParams
 
+    def model_files(self) -> list[Path]:
+        return [Path(self.params.checkpoint)]
+
+    def load_models(self) -> None:
+        self._load()
+
     def _load(self) -> None:
         if not hasattr(self, "net"):
             self.net, self.config, _ = load_imitation(self.params.checkpoint)

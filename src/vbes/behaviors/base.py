@@ -14,6 +14,7 @@ entry-point group (each entry point names a module that registers its kinds on i
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -67,6 +68,15 @@ class Behavior(ABC):
 
     def spec(self) -> BehaviorSpec:
         return BehaviorSpec(self.name, self.kind, to_dict(self.params))
+
+    def model_files(self) -> list[Path]:
+        """Files this behavior's parameters name (learned weights): part of the library's
+        identity (:func:`library_digest`) and checked before a collection starts."""
+        return []
+
+    def load_models(self) -> None:
+        """Load those files now (a missing or foreign file is a one-line ConfigError), so a
+        collection fails before it creates anything rather than when the behavior is drawn."""
 
     def mirrored(self) -> Any | None:
         """Parameters of this behavior's mirror image through a vertical x-z plane (what does on
@@ -172,6 +182,63 @@ def build_library(spec: LibrarySpec, where: str = "library") -> list[Behavior]:
     if not spec.behaviors:
         raise ConfigError(f"{where}.behaviors: expected at least one behavior")
     return [make_behavior(b, f"{where}.behaviors[{i}]") for i, b in enumerate(spec.behaviors)]
+
+
+def check_tasks(spec: LibrarySpec, where: str = "library") -> None:
+    """ConfigError naming the first behavior whose kind is made for another task than the
+    library's (a grasp controller in a push library would run in the push env)."""
+    registry = kinds()
+    for i, b in enumerate(spec.behaviors):
+        cls = registry.get(b.kind)
+        made_for = getattr(cls, "task", "any")
+        if spec.task != "any" and made_for not in ("any", spec.task):
+            raise ConfigError(
+                f"{where}.behaviors[{i}] ({b.name!r}): kind {b.kind!r} is for the {made_for} task, "
+                f"the library's task is {spec.task!r}"
+            )
+
+
+def file_digest(path: Path) -> str:
+    """sha256 of a file's bytes, hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def library_digest(spec: LibrarySpec, where: str = "library") -> dict[str, Any]:
+    """The library's identity by content: ``{"digest": hex, "behaviors": {name: hex}}``, each
+    behavior's from its name, kind, parameters and the bytes of its model files (a missing
+    file is a one-line ConfigError). Two libraries with one digest run the same behaviors."""
+    per: dict[str, str] = {}
+    for behavior in build_library(spec, where):
+        h = hashlib.sha256(_params_key(behavior.kind, behavior.params).encode())
+        h.update(behavior.name.encode())
+        for path in behavior.model_files():
+            if not Path(path).is_file():
+                raise ConfigError(f"{where}: behavior {behavior.name!r}: {path}: no such model file")
+            h.update(file_digest(Path(path)).encode())
+        per[behavior.name] = h.hexdigest()
+    whole = hashlib.sha256(json.dumps([spec.task, list(per.items())]).encode()).hexdigest()
+    return {"digest": whole, "behaviors": per}
+
+
+def digest_difference(have: dict[str, Any], want: dict[str, Any]) -> str | None:
+    """Which behaviors differ between two :func:`library_digest` results (None: the same):
+    the first whose parameters or model files differ, else those missing or in another order."""
+    if have.get("digest") == want.get("digest"):
+        return None
+    a, b = dict(have.get("behaviors", {})), dict(want.get("behaviors", {}))
+    changed = [n for n in a if n in b and a[n] != b[n]]
+    if changed:
+        return f"behavior {changed[0]!r} has other parameters or model files" + (
+            f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
+        )
+    only_a, only_b = [n for n in a if n not in b], [n for n in b if n not in a]
+    if only_a or only_b:
+        return f"behaviors {only_a[:3]} only in one, {only_b[:3]} only in the other"
+    return "the same behaviors in another order (or another task)"
 
 
 def _params_key(kind: str, params: Any) -> str:

@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -93,9 +94,17 @@ class PolicyBehavior(Behavior):
     needs_observation = True
     params: PolicyParams
 
-    def reset(self, state: AbstractState, control: ControlConfig) -> None:
+    def model_files(self) -> list[Path]:
+        from vbes.behaviors.zoo import resolve
+
+        return [resolve(self.params.checkpoint)]
+
+    def load_models(self) -> None:
         if not hasattr(self, "model"):
             self.model = load_policy(self.params.checkpoint, self.params.algo)
+
+    def reset(self, state: AbstractState, control: ControlConfig) -> None:
+        self.load_models()
         n_obs = self.model.observation_space["observation"].shape
         n_act = self.model.action_space.shape
         want_act = (4,) if control.orientation == "fixed" else (7,)

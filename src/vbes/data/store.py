@@ -24,6 +24,7 @@ import zarr
 from zarr.codecs import BloscCodec, BloscShuffle
 from zarr.storage import MemoryStore
 
+from vbes.behaviors.base import library_digest
 from vbes.config import ConfigError, read_json, to_dict
 from vbes.data.plan import Resolved, ScenePlan
 from vbes.data.schema import COMMITTED, HEADER_KEY, POSES, SCHEMA_VERSION, SPLITS, ArraySpec, layout
@@ -66,6 +67,7 @@ def make_header(resolved: Resolved) -> dict[str, Any]:
         "collect": resolved.config.plan_fields(),
         "catalogue": to_dict(resolved.catalogue_config),
         "library": dataclasses.asdict(resolved.library),
+        "library_digest": library_digest(resolved.library),
         "env": resolved.env,
         "plan_digest": resolved.digest(),
         "behaviors": resolved.behaviors,
