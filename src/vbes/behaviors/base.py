@@ -77,6 +77,7 @@ class Behavior(ABC):
     def load_models(self) -> None:
         """Load those files now (a missing or foreign file is a one-line ConfigError), so a
         collection fails before it creates anything rather than when the behavior is drawn."""
+        return None
 
     def mirrored(self) -> Any | None:
         """Parameters of this behavior's mirror image through a vertical x-z plane (what does on
