@@ -365,9 +365,13 @@ def test_dataset_reads_images_lazily(ref, tmp_path):
     ds = SceneDataset(out, view_ids=[0, 1, 2])
     scene_1 = ds[1]["rgb"]
     shard = out / "scenes" / "rgb"
+    assert not np.array_equal(ds[4]["rgb"], scene_1)
     shutil.copyfile(shard / "c.1.0.0.0.0", shard / "c.4.0.0.0.0")  # after the dataset was opened
-    assert np.array_equal(ds[4]["rgb"], scene_1)  # so item 4 was read at __getitem__, not before
-    assert not np.array_equal(SceneDataset(ref, view_ids=[0, 1, 2])[4]["rgb"], scene_1)
+    # item 4 is read (and checked against its digest) at __getitem__, not before: another
+    # scene's valid shard in its place is refused, never served as scene 4
+    with pytest.raises(ConfigError, match=r"scene 4: scenes/rgb: (truncated|\d+ bytes|content differs)"):
+        ds[4]
+    assert np.array_equal(ds[1]["rgb"], scene_1)
 
 
 # ------------------------------------------------------------------ inspection

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -129,8 +130,10 @@ def test_absurd_sizes_and_bad_options(mesh_dir, tmp_path):
     assert report.accepted == [] and "absurd size" in report.rejected[0]["reason"]
     with pytest.raises(ConfigError, match=r"import\.size_range"):
         import_meshes(mesh_dir, tmp_path / "o2", ImportConfig(size_range=(0.3, 0.1)))
+    assert not (tmp_path / "out").exists()  # nothing accepted: nothing written
+    (tmp_path / "empty").mkdir()
     with pytest.raises(ConfigError, match="no mesh files"):
-        import_meshes(tmp_path / "out", tmp_path / "o3")
+        import_meshes(tmp_path / "empty", tmp_path / "o3")
     with pytest.raises(ConfigError, match=r"manifest\.json: missing"):
         read_manifest(tmp_path)
     (tmp_path / "manifest.json").write_text(json.dumps({"version": 1, "objects": [{"name": "a"}]}))
@@ -145,3 +148,141 @@ def test_import_cli(mesh_dir, tmp_path, capsys):
     assert main(["objects", "import", str(tmp_path / "nope"), "--out", str(tmp_path / "x")]) == 2
     assert "not a folder" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+KIND_MARKER = ".vbes-output"
+
+
+def _tree(root):
+    """Every path under ``root`` with its bytes (None for folders) and permission bits."""
+    return {
+        str(p.relative_to(root)): (None if p.is_dir() else p.read_bytes(), p.stat().st_mode & 0o777)
+        for p in sorted(root.rglob("*"))
+    }
+
+
+@pytest.fixture
+def box_dir(tmp_path):
+    """One small good mesh (a convex box: cheap to decompose)."""
+    src = tmp_path / "src_box"
+    src.mkdir()
+    trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(src / "brick.stl")
+    return src
+
+
+def _flat_dir(tmp_path):
+    """Only flat meshes: a single triangle and a tilted square (not axis-aligned)."""
+    src = tmp_path / "src_flat"
+    src.mkdir()
+    (src / "tri.obj").write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nf 1 2 3\n")
+    tilt = trimesh.transformations.rotation_matrix(0.7, [1, 1, 0])
+    square = trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0, 0.1, 0]], [[0, 1, 2], [0, 2, 3]])
+    square.apply_transform(tilt)
+    square.export(src / "square.obj")
+    return src
+
+
+def _import(src, out, *extra):
+    return main(["objects", "import", str(src), "--out", str(out), "--no-validate", *extra])
+
+
+def test_all_rejected_import_keeps_the_previous_set(box_dir, tmp_path, capsys):
+    out = tmp_path / "sets" / "mine"
+    assert _import(box_dir, out) == 0
+    before, siblings = _tree(out), sorted(p.name for p in out.parent.iterdir())
+    assert {"manifest.json", "objects/misc-brick.npz"} <= set(before)
+    capsys.readouterr()
+    assert _import(_flat_dir(tmp_path), out) == 1
+    printed = capsys.readouterr().out
+    assert _tree(out) == before
+    assert sorted(p.name for p in out.parent.iterdir()) == siblings  # no staging folder left
+    assert "tri.obj: flat mesh: its only face is a single triangle (zero volume)" in printed
+    assert f"0 imported, 2 rejected -> nothing written, {out} left as it was" in printed
+
+
+def test_all_rejected_import_creates_nothing(tmp_path):
+    report = import_meshes(_flat_dir(tmp_path), tmp_path / "new")
+    assert not report.written and report.accepted == [] and len(report.rejected) == 2
+    assert not (tmp_path / "new").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["src_flat"]
+
+
+def test_flat_meshes_are_named_flat(tmp_path):
+    report = import_meshes(_flat_dir(tmp_path), tmp_path / "out")
+    reasons = {r["source"].rsplit("/", 1)[-1]: r["reason"] for r in report.rejected}
+    src = tmp_path / "src_flat"
+    assert reasons == {
+        "square.obj": f"{src / 'square.obj'}: flat mesh: all 2 faces lie in one plane (zero volume); "
+        "an object needs thickness",
+        "tri.obj": f"{src / 'tri.obj'}: flat mesh: its only face is a single triangle (zero volume); "
+        "an object needs thickness",
+    }
+
+
+def test_out_holding_a_data_store_is_refused_unless_overwrite(box_dir, tmp_path, capsys):
+    store = tmp_path / "store"
+    (store / "obs" / "c").mkdir(parents=True)
+    (store / "zarr.json").write_text(json.dumps({"attributes": {"vbes_data": {}}}))
+    (store / "obs" / "c" / "0").write_bytes(b"\x01\x02chunk")
+    before = _tree(store)
+    assert _import(box_dir, store) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vbes: error: --out ") and "--overwrite" in err and err.count("\n") == 1
+    assert _tree(store) == before
+    assert _import(box_dir, store, "--overwrite") == 0
+    assert sorted(p.name for p in store.iterdir()) == [KIND_MARKER, "manifest.json", "objects"]
+    assert [e["name"] for e in read_manifest(store)] == ["misc-brick"]
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_regular_file_as_out_is_refused(box_dir, tmp_path, capsys):
+    target = tmp_path / "notes.txt"
+    target.write_text("keep me\n")
+    assert _import(box_dir, target) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert target.is_file() and target.read_text() == "keep me\n"
+
+
+def test_reimport_over_its_own_set_needs_no_overwrite(box_dir, tmp_path):
+    out = tmp_path / "mine"
+    assert _import(box_dir, out) == 0
+    assert (out / KIND_MARKER).read_text() == "imported object set\n"
+    (out / "objects" / "stale.npz").write_bytes(b"old")
+    assert _import(box_dir, out) == 0
+    assert not (out / "objects" / "stale.npz").exists()  # replaced as a whole, not merged
+    (out / KIND_MARKER).unlink()  # a set written before markers existed: known by its manifest
+    assert _import(box_dir, out) == 0
+    assert [e["name"] for e in read_manifest(out)] == ["misc-brick"]
+
+
+def test_imported_sets_are_world_readable(box_dir, tmp_path):
+    old = os.umask(0o077)
+    try:
+        assert _import(box_dir, tmp_path / "mine") == 0
+    finally:
+        os.umask(old)
+    modes = {k: m for k, (data, m) in _tree(tmp_path / "mine").items()}
+    assert (tmp_path / "mine").stat().st_mode & 0o777 == 0o755
+    assert modes == {
+        KIND_MARKER: 0o644,
+        "manifest.json": 0o644,
+        "objects": 0o755,
+        "objects/misc-brick.npz": 0o644,
+    }
+
+
+def test_units_auto_says_what_it_took(tmp_path, capsys):
+    src = tmp_path / "big"
+    src.mkdir()
+    trimesh.creation.box(extents=(100.0, 100.0, 100.0)).export(src / "cube.stl")
+    assert _import(src, tmp_path / "auto") == 0
+    printed = capsys.readouterr().out
+    assert "units auto: took it as mm (largest extent 100.0 -> 0.100 m)" in printed
+    (entry,) = read_manifest(tmp_path / "auto")
+    assert (entry["units"], entry["units_auto"], entry["file_extent"]) == ("mm", True, pytest.approx(100.0))
+    assert _import(src, tmp_path / "given", "--units", "mm") == 0
+    assert "units auto" not in capsys.readouterr().out
+    (entry,) = read_manifest(tmp_path / "given")
+    assert (entry["units"], entry["units_auto"]) == ("mm", False)
+    assert _import(src, tmp_path / "metres", "--units", "m") == 1  # a real 100 m cube is absurd
+    assert "absurd size 100 m" in capsys.readouterr().out

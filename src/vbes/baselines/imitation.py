@@ -370,8 +370,8 @@ def training_prior(store_path: str) -> np.ndarray:
 
     store = SceneStore.open(Path(store_path))
     train = _training_scenes(store, store_path)
-    behavior = store.array("trials/behavior")[:].astype(np.int64)[train].ravel()
-    success = store.array("trials/success")[:][train].ravel().astype(np.float64)
+    behavior = store.read("trials/behavior", train).astype(np.int64).ravel()
+    success = store.read("trials/success", train).ravel().astype(np.float64)
     n = len(store.header["behaviors"])
     wins, counts = np.zeros(n), np.zeros(n)
     np.add.at(counts, behavior, 1.0)
@@ -382,7 +382,7 @@ def training_prior(store_path: str) -> np.ndarray:
 def _training_scenes(store: Any, store_path: str) -> list[int]:
     from vbes.data.schema import SPLITS
 
-    split = store.array("scenes/split")[:]
+    split = store.read("scenes/split", np.arange(int(store.header["scenes"])))
     train = [int(s) for s in np.asarray(store.committed, np.int64) if SPLITS[int(split[s])] == "train"]
     if not train:
         raise ConfigError(f"imitation.data: {store_path} has no committed training scenes")
@@ -396,18 +396,18 @@ def scene_experts(store_path: str, plan: list[Any], prior: np.ndarray | None = N
 
     store = SceneStore.open(Path(store_path))
     train = _training_scenes(store, store_path)
-    behavior = store.array("trials/behavior")[:].astype(np.int64)
-    success = store.array("trials/success")[:]
+    behavior = dict(zip(train, store.read("trials/behavior", train).astype(np.int64), strict=True))
+    success = dict(zip(train, store.read("trials/success", train), strict=True))
     prior = training_prior(store_path) if prior is None else prior
     experts = []
     for s in train:
-        won = [t for t in range(behavior.shape[1]) if success[s, t]]
+        won = [t for t in range(len(behavior[s])) if success[s][t]]
         if not won:
             continue
-        t = max(won, key=lambda t: (prior[behavior[s, t]], -behavior[s, t]))
+        t = max(won, key=lambda t: (prior[behavior[s][t]], -behavior[s][t]))
         p = plan[s]
         scene = {"object": p.object, "scale": p.scale, "yaw": p.yaw, "pose": p.pose, "xy": p.xy, "seed": p.seed}
-        experts.append(SceneExpert(s, scene, int(behavior[s, t]), int(p.trial_seeds[t]), list(p.behaviors)))
+        experts.append(SceneExpert(s, scene, int(behavior[s][t]), int(p.trial_seeds[t]), list(p.behaviors)))
     if not experts:
         raise ConfigError(f"imitation.data: no training scene of {store_path} has a successful trial to imitate")
     return experts
@@ -468,7 +468,7 @@ class Trainer:
         rng = np.random.default_rng([self.config.seed, scene, draw])
         ids = np.sort(rng.choice(self.n_views, size=self.config.views, replace=False))
         return {
-            k: np.asarray(self.store.array(f"scenes/{k}").get_orthogonal_selection((scene, ids)))
+            k: self.store.read_views(f"scenes/{k}", scene, ids)
             for k in ("rgb", "depth", "intrinsics", "world_T_cam")
         }
 
@@ -479,7 +479,7 @@ class Trainer:
         if key not in self.contexts:
             v = self.views(scene, draw)
             if self.features is not None:
-                self.contexts[key] = self.features(v, np.asarray(self.store.array("scenes/box_center")[scene]))
+                self.contexts[key] = self.features(v, self.store.read("scenes/box_center", scene))
             else:
                 self.contexts[key] = image_input(v["rgb"], v["depth"], self.config.image_size).half()
         return self.contexts[key]

@@ -1,6 +1,6 @@
 """Command-line parts of the data pipeline, for :func:`vbes.cli.build_parser` to mount.
 
-:func:`add_commands` adds ``vbes collect`` and ``vbes data {info,show}``; :func:`add_bench`
+:func:`add_commands` adds ``vbes collect`` and ``vbes data {info,verify,show}``; :func:`add_bench`
 adds ``vbes bench collect``. Handlers return an exit status; bad input raises ConfigError
 (``vbes.cli.main`` prints it on one line and exits 2). ``python -m vbes.data.cli`` runs
 these commands alone.
@@ -39,6 +39,11 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         print(f"interrupted: committed scenes are kept in {args.out}; rerun the same command to resume")
         return 130
     done = report.committed_before + report.new_scenes
+    if report.repaired:
+        shown = "; ".join(report.repaired[:5]) + (
+            f"; and {len(report.repaired) - 5} more" if len(report.repaired) > 5 else ""
+        )
+        print(f"{args.out}: repaired {len(report.repaired)} damaged piece(s), their scenes collected again: {shown}")
     if not report.new_scenes:
         print(f"{args.out}: complete, {done}/{report.scenes} scenes ({report.trials} trials); nothing to do")
         return 0
@@ -57,6 +62,36 @@ def _cmd_data_info(args: argparse.Namespace) -> int:
     d = info(args.path)
     print(json.dumps(d, indent=1) if args.json else format_info(d))
     return 0
+
+
+def _cmd_data_verify(args: argparse.Namespace) -> int:
+    from vbes.data.store import SceneStore
+
+    store = SceneStore.open(args.path, check=False)
+    damage, scenes = store.verify(full=not args.quick, progress=not args.no_progress)
+    what = "sizes" if args.quick else "sizes and digests"
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "path": str(args.path),
+                    "scenes_checked": scenes,
+                    "checked": what,
+                    "damage": [{"scene": d.scene, "array": d.array, "problem": d.problem} for d in damage],
+                },
+                indent=1,
+            )
+        )
+    else:
+        for d in damage:
+            print(d)
+        bad = len({d.scene for d in damage if d.scene is not None})
+        wide = sum(d.scene is None for d in damage)
+        verdict = "intact" if not damage else f"DAMAGED: {bad} scene(s) and {wide} store-wide array(s)"
+        print(f"{args.path}: {scenes} committed scenes, chunk {what} checked: {verdict}")
+        if damage:
+            print("rerun the `vbes collect` command that made this store to collect the damaged scenes again")
+    return 1 if damage else 0
 
 
 def _cmd_data_show(args: argparse.Namespace) -> int:
@@ -115,7 +150,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     col.add_argument("--max-configurations", type=int, default=None, help="use only the first N of each split")
     col.add_argument("--env-config", default=None, help="JSON file of EnvConfig overrides (e.g. another camera rig)")
     col.add_argument("--seed", type=int, default=0, help="seed of the work plan (default: 0)")
-    col.add_argument("--workers", type=int, default=None, help="worker processes or Ray actors (default: all cores)")
+    col.add_argument(
+        "--workers", type=int, default=None, help="worker processes or Ray actors, >= 1 (default: all cores)"
+    )
     col.add_argument("--backend", choices=["local", "ray"], default="local", help="local processes or Ray")
     col.add_argument(
         "--ray-address", default=None, help="existing Ray cluster (e.g. auto); default: a local one with --workers CPUs"
@@ -123,7 +160,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     col.add_argument("--no-progress", action="store_true", help="no progress bar")
     col.set_defaults(func=_cmd_collect)
 
-    data = sub.add_parser("data", help="interaction-label stores: info, show")
+    data = sub.add_parser("data", help="interaction-label stores: info, verify, show")
     data_sub = data.add_subparsers(dest="data_cmd", required=True, metavar="ACTION")
     inf = data_sub.add_parser(
         "info",
@@ -135,6 +172,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     inf.add_argument("path", help="store folder")
     inf.add_argument("--json", action="store_true", help="print the numbers as JSON")
     inf.set_defaults(func=_cmd_data_info)
+    ver = data_sub.add_parser(
+        "verify",
+        help="read every chunk of a store and list the missing or damaged ones by scene",
+        description="Check a store against the digests it recorded as it was written: array metadata, "
+        "the plan arrays, the commit record, and every chunk of every committed scene (exists, has its "
+        "size, hashes to its digest). Lists each damaged piece; exits 1 if there is any, 0 if the store is "
+        "intact. Rerunning the collection that made the store collects the damaged scenes again.",
+    )
+    ver.add_argument("path", help="store folder")
+    ver.add_argument("--quick", action="store_true", help="check that chunks exist and have their size only")
+    ver.add_argument("--json", action="store_true", help="print the damage list as JSON")
+    ver.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ver.set_defaults(func=_cmd_data_verify)
     sh = data_sub.add_parser(
         "show",
         help="a PNG of one scene's views with the ground-truth box drawn in each",

@@ -378,6 +378,8 @@ class CollectReport:
     workers: int
     worker_cpu_seconds: float = 0.0
     """CPU time the workers spent on this run's scenes (independent of other load)."""
+    repaired: list[str] = dataclasses.field(default_factory=list)
+    """Damage found when the store was reopened (those scenes are among the new ones)."""
 
     @property
     def trials_per_s(self) -> float:
@@ -392,7 +394,10 @@ def collect(
     ray_address: str | None = None,
     progress: bool = True,
 ) -> CollectReport:
-    """Collect (or resume collecting) ``config`` into the store at ``out``."""
+    """Collect (or resume collecting) ``config`` into the store at ``out``; a resumed store is
+    checked first and its damaged scenes are collected again (``CollectReport.repaired``)."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError(f"workers: expected an integer >= 1 (leave it out for all cores), got {workers!r}")
     workers = workers or os.cpu_count() or 1
     started = time.perf_counter()
     resolved = resolve(config, workers=workers)
@@ -415,6 +420,7 @@ def collect(
             startup_seconds=0.0,
             backend=backend,
             workers=workers,
+            repaired=list(store.repaired),
         )
         if not todo:
             return report

@@ -69,17 +69,15 @@ class SceneDataset(Dataset):
         self.epoch = 0
 
         committed = np.array(store.committed, dtype=np.int64)
-        split_of = store.array("scenes/split")[:][committed]
+        split_of = store.read("scenes/split", committed)
         keep = committed if split is None else committed[split_of == SPLITS.index(split)]
+        store.check_readable(keep)  # a deleted or truncated chunk is refused now, not mid-training
         self.scenes = keep
-        self.splits = [SPLITS[int(s)] for s in store.array("scenes/split")[:][keep]]
-        self.categories = [h["categories"][int(c)] for c in store.array("scenes/category")[:][keep]]
-        self.objects = [h["objects"][int(o)] for o in store.array("scenes/object")[:][keep]]
-        behavior = store.array("trials/behavior")[:][keep].astype(np.int64)
-        if len(keep):
-            success = store.array("trials/success").get_orthogonal_selection((keep, slice(None)))
-        else:
-            success = np.zeros(behavior.shape, dtype=np.uint8)
+        self.splits = [SPLITS[int(s)] for s in store.read("scenes/split", keep)]
+        self.categories = [h["categories"][int(c)] for c in store.read("scenes/category", keep)]
+        self.objects = [h["objects"][int(o)] for o in store.read("scenes/object", keep)]
+        behavior = store.read("trials/behavior", keep).astype(np.int64)
+        success = store.read("trials/success", keep)
         n = len(self.behaviors)
         counts = np.zeros((len(keep), n), dtype=np.float64)
         wins = np.zeros((len(keep), n), dtype=np.float64)
@@ -116,15 +114,15 @@ class SceneDataset(Dataset):
         ids = self.draw_views(s)
 
         def per_view(name: str, dtype: type) -> np.ndarray:
-            return np.asarray(st.array(name).get_orthogonal_selection((s, ids)), dtype=dtype)
+            return np.asarray(st.read_views(name, s, ids), dtype=dtype)
 
         return {
             "rgb": per_view("scenes/rgb", np.uint8),
             "depth": per_view("scenes/depth", np.float32),
             "intrinsics": per_view("scenes/intrinsics", np.float32),
             "world_T_cam": per_view("scenes/world_T_cam", np.float32),
-            "box_center": np.asarray(st.array("scenes/box_center")[s], dtype=np.float32),
-            "box_half_extents": np.asarray(st.array("scenes/box_half_extents")[s], dtype=np.float32),
+            "box_center": np.asarray(st.read("scenes/box_center", s), dtype=np.float32),
+            "box_half_extents": np.asarray(st.read("scenes/box_half_extents", s), dtype=np.float32),
             "labels": self.labels[i].copy(),
             "label_mask": self.label_mask[i].copy(),
             "view_ids": ids.copy(),

@@ -20,15 +20,12 @@ def info(path: str | Path) -> dict[str, Any]:
     store = SceneStore.open(path)
     h = store.header
     committed = np.array(store.committed, dtype=np.int64)
-    behavior = store.array("trials/behavior")[:][committed].astype(np.int64)
-    if len(committed):
-        sel = (committed, slice(None))
-        success = store.array("trials/success").get_orthogonal_selection(sel).astype(np.int64)
-        blowup = store.array("trials/blowup").get_orthogonal_selection(sel).astype(np.int64)
-    else:
-        success = blowup = np.zeros(behavior.shape, dtype=np.int64)
-    category = store.array("scenes/category")[:][committed]
-    split = store.array("scenes/split")[:][committed]
+    store.check_readable(committed)  # every chunk there at its size, not only the ones read here
+    behavior = store.read("trials/behavior", committed).astype(np.int64)
+    success = store.read("trials/success", committed).astype(np.int64)
+    blowup = store.read("trials/blowup", committed).astype(np.int64)
+    category = store.read("scenes/category", committed)
+    split = store.read("scenes/split", committed)
     size, allocated = disk_usage(store.path)
     images = sum(disk_usage(store.path / name)[0] for name in ("scenes/rgb", "scenes/depth"))
     n_scenes = max(len(committed), 1)
@@ -135,17 +132,17 @@ def show(path: str | Path, scene: int, out: str | Path, columns: int = 10, depth
         done = store.committed
         span = f"{done[0]}..{done[-1]}" if done else "none yet"
         raise ConfigError(f"--scene: expected a committed scene of {store.path} ({len(done)}: {span}), got {scene}")
-    rgb = store.array("scenes/rgb")[scene]
-    dep = store.array("scenes/depth")[scene]
-    K = store.array("scenes/intrinsics")[scene].astype(np.float64)
-    T = store.array("scenes/world_T_cam")[scene].astype(np.float64)
-    center = store.array("scenes/box_center")[scene].astype(np.float64)
-    half = store.array("scenes/box_half_extents")[scene].astype(np.float64)
-    behavior = store.array("trials/behavior")[scene]
-    success = store.array("trials/success")[scene]
-    obj = h["objects"][int(store.array("scenes/object")[scene])]
-    cat = h["categories"][int(store.array("scenes/category")[scene])]
-
+    store.check_readable([scene], full=True)
+    rgb = store.read("scenes/rgb", scene)
+    dep = store.read("scenes/depth", scene)
+    K = store.read("scenes/intrinsics", scene).astype(np.float64)
+    T = store.read("scenes/world_T_cam", scene).astype(np.float64)
+    center = store.read("scenes/box_center", scene).astype(np.float64)
+    half = store.read("scenes/box_half_extents", scene).astype(np.float64)
+    behavior = store.read("trials/behavior", scene)
+    success = store.read("trials/success", scene)
+    obj = h["objects"][int(store.read("scenes/object", scene))]
+    cat = h["categories"][int(store.read("scenes/category", scene))]
     v = len(rgb)
     cols = min(columns, v)
     rows = -(-v // cols) * (2 if depth else 1)
@@ -169,7 +166,7 @@ def show(path: str | Path, scene: int, out: str | Path, columns: int = 10, depth
     outcomes = ", ".join(f"{h['behaviors'][int(b)]}: {int(s)}" for b, s in zip(behavior, success, strict=True))
     text = textwrap.fill(f"trials: {outcomes}", width=30 * cols)
     fig.suptitle(
-        f"scene {scene}: {obj} ({cat}), {h['splits'][int(store.array('scenes/split')[scene])]}\n{text}", fontsize=7
+        f"scene {scene}: {obj} ({cat}), {h['splits'][int(store.read('scenes/split', scene))]}\n{text}", fontsize=7
     )
     fig.tight_layout()
     buf = io.BytesIO()

@@ -18,7 +18,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from vbes.behaviors.base import LibrarySpec, build_library
+from vbes.behaviors.base import LibrarySpec, build_library, check_tasks
 from vbes.config import ConfigError, from_dict, require, to_dict
 from vbes.data.schema import SPLITS
 from vbes.objects.catalogue import Catalogue, CatalogueConfig
@@ -188,7 +188,9 @@ def resolve(config: CollectConfig, workers: int | None = 1) -> Resolved:
     config = from_dict(CollectConfig, to_dict(config), "collect")
     config.validate()
     spec = library_spec(config.library)
-    build_library(spec)
+    check_tasks(spec, f"library {config.library!r}")
+    for behavior in build_library(spec):  # a missing or foreign model file fails now, before any store
+        behavior.load_models()
     task = config.task or spec.task
     require(spec.task in (task, "any"), "task", f"the library's task {spec.task!r}", task)
     config.task = task

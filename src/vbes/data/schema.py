@@ -1,4 +1,4 @@
-"""The on-disk layout of an interaction-label store (schema version 1).
+"""The on-disk layout of an interaction-label store (schema version 2).
 
 A store is one zarr v3 group (a folder). Images are never repeated: a *scene* (one object
 configuration at its settled initial state) is rendered once from every rig camera, and the
@@ -36,21 +36,33 @@ planned scenes, ``V`` the rig's cameras, ``H x W`` their size, ``T`` the trials 
         blowup             uint8   [S, T]        1 if physics blew up (never a success)
         goal               float32 [S, T, 3]
         final_pose         float32 [S, T, 7]     centroid xyz + quaternion wxyz at the end
+      scenes/digest        uint64  [S, 13, 2]    per result chunk of the scene (layout order):
+                                                 byte size and 64-bit BLAKE2b of the chunk file
 
 The header (root attributes ``vbes_data``) holds ``schema_version``, ``vbes_version``,
 ``git_commit``, ``created``, the collection config (``collect``), the resolved catalogue
 config (``catalogue``), library spec (``library``) and env config (``env``), the
 ``plan_digest`` (sha256 of the work plan), the vocabularies ``behaviors`` (library order),
 ``objects``, ``categories``, ``poses``, ``splits``, the camera ``cameras`` names and the
-sizes ``scenes``, ``trials_per_scene``, ``views``, ``height``, ``width``.
+sizes ``scenes``, ``trials_per_scene``, ``views``, ``height``, ``width``; the library's
+content digest ``library_digest`` (:func:`vbes.behaviors.base.library_digest`) and
+``plan_chunks``, the byte size and BLAKE2b of every chunk file of the plan arrays.
 
 Commit protocol: plan arrays are written when the store is created (in a temporary folder
 renamed into place). A scene's result chunks are encoded by the worker that ran it (the
 bytes zarr would write, ``vbes.data.store.SceneEncoder``), then written by the one writer,
-each to a temporary file that is fsynced and renamed over the chunk, and only then is its
-``committed`` entry set (the mask's single chunk is replaced the same way). Readers use
+each to a temporary file that is fsynced and renamed over the chunk; then the scene's
+``digest`` chunk (size and hash of each of those files, with a CRC32C of its own), and only
+then is its ``committed`` entry set (the mask's single chunk is replaced the same way, also
+CRC32C-checked). Readers use
 only committed scenes, so a scene that was being written when the collector died is
-invisible and is redone on resume; a committed scene's chunks are never rewritten. The one writer holds an flock on
+invisible and is redone on resume; a committed scene's chunks are never rewritten.
+
+Integrity: readers (:meth:`vbes.data.store.SceneStore.read`) check every chunk they read
+against its digest and refuse a missing or damaged one (zarr itself would read a missing
+chunk as zeros). ``vbes data verify`` checks all of them; a resumed collection checks them
+too and collects a damaged scene again (and rebuilds damaged plan arrays, array metadata or
+commit mask), ending byte-identical to an undamaged store. The one writer holds an flock on
 the store folder, which the kernel releases if it dies.
 """
 
@@ -58,9 +70,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 HEADER_KEY = "vbes_data"
 COMMITTED = "scenes/committed"
+DIGEST = "scenes/digest"
+#: Result arrays per scene (non-plan, non-index entries of :func:`layout`): the rows of a digest.
+RESULT_ARRAYS = 13
 SPLITS = ("train", "test")
 POSES = ("upright", "side")
 
@@ -76,6 +91,8 @@ class ArraySpec:
     """Written in full at creation (one chunk) rather than one chunk per committed scene."""
     per_view: bool = False
     """Sharded: one shard per scene, one inner chunk per view (views are read separately)."""
+    index: bool = False
+    """The per-scene digest of the other result chunks (written by the writer, not a worker)."""
 
 
 def layout(views: int, height: int, width: int, trials: int) -> list[ArraySpec]:
@@ -107,4 +124,5 @@ def layout(views: int, height: int, width: int, trials: int) -> list[ArraySpec]:
         ArraySpec("trials/blowup", "uint8", (t,)),
         ArraySpec("trials/goal", "float32", (t, 3)),
         ArraySpec("trials/final_pose", "float32", (t, 7)),
+        ArraySpec(DIGEST, "uint64", (RESULT_ARRAYS, 2), index=True),
     ]

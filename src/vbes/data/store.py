@@ -11,6 +11,8 @@ import contextlib
 import dataclasses
 import datetime
 import fcntl
+import hashlib
+import json
 import os
 import shutil
 import socket
@@ -21,17 +23,41 @@ from typing import Any
 
 import numpy as np
 import zarr
-from zarr.codecs import BloscCodec, BloscShuffle
+from tqdm import tqdm
+from zarr.codecs import BloscCodec, BloscShuffle, Crc32cCodec
 from zarr.storage import MemoryStore
 
 from vbes.behaviors.base import library_digest
 from vbes.config import ConfigError, read_json, to_dict
 from vbes.data.plan import Resolved, ScenePlan
-from vbes.data.schema import COMMITTED, HEADER_KEY, POSES, SCHEMA_VERSION, SPLITS, ArraySpec, layout
+from vbes.data.schema import COMMITTED, DIGEST, HEADER_KEY, POSES, SCHEMA_VERSION, SPLITS, ArraySpec, layout
 from vbes.files import atomic_write_bytes
 
 _KEYS = {"name": "default", "separator": "."}
 _IMAGES = BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.shuffle)
+#: Arrays whose damage would be silent otherwise carry a CRC32C of each chunk.
+_CHECKED = Crc32cCodec()
+
+
+class StoreDamagedError(ConfigError):
+    """A chunk a reader needs is missing or damaged (never read as zeros)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Damage:
+    """One damaged piece of a store: a scene's chunk, or (``scene`` None) a store-wide array."""
+
+    scene: int | None
+    array: str
+    problem: str
+
+    def __str__(self) -> str:
+        return f"{'' if self.scene is None else f'scene {self.scene}: '}{self.array}: {self.problem}"
+
+
+def chunk_digest(data: bytes) -> int:
+    """64-bit BLAKE2b of a chunk file's bytes (what ``scenes/digest`` records)."""
+    return int.from_bytes(hashlib.blake2b(data, digest_size=8).digest(), "little")
 
 
 def git_commit() -> str | None:
@@ -87,6 +113,7 @@ def make_header(resolved: Resolved) -> dict[str, Any]:
 #: Header entries a resumed collection must match, with what they are called in messages.
 _MUST_MATCH = (
     ("library", "library spec"),
+    ("library_digest", "library content (model files or parameters)"),
     ("catalogue", "catalogue"),
     ("env", "env config"),
     ("collect", "collection config"),
@@ -151,25 +178,39 @@ def _read_header(path: Path) -> dict[str, Any]:
 
 
 class SceneStore:
-    """A store opened for reading (:meth:`open`) or by the one writer (:meth:`open_for_writing`)."""
+    """A store opened for reading (:meth:`open`) or by the one writer (:meth:`open_for_writing`).
 
-    def __init__(self, path: Path, header: dict[str, Any], writable: bool = False):
+    Readers get data through :meth:`read` / :meth:`read_views`, which check each chunk
+    against the scene's digest first and raise :class:`StoreDamagedError` (one line naming
+    the scene and array) for a missing or damaged one; :meth:`verify` lists all damage."""
+
+    def __init__(self, path: Path, header: dict[str, Any], writable: bool = False, check: bool = True):
         self.path = Path(path)
         self.header = header
         self.specs = {s.name: s for s in self.layout()}
         self._writable = writable
         self._lock: int | None = None
         self._arrays: dict[str, zarr.Array] = {}
-        self._committed = np.asarray(self.array(COMMITTED)[:], dtype=bool)
+        self._digests: dict[int, np.ndarray] = {}
+        self.repaired: list[str] = []
+        """What the writer found damaged and repaired when it opened the store."""
+        if writable or not check:  # the writer repairs what a reader refuses (see _recover)
+            self._committed = np.zeros(int(header["scenes"]), dtype=bool)
+            return
+        for damage in self._store_wide():
+            raise self._refuse(damage)
+        self._committed = self._read_committed()
 
     # ------------------------------------------------------------------ opening
     @classmethod
-    def open(cls, path: Path | str) -> SceneStore:
-        """Open for reading: the header is checked, the committed scenes are read once."""
+    def open(cls, path: Path | str, check: bool = True) -> SceneStore:
+        """Open for reading: the header, array metadata, plan arrays and commit record are
+        checked (unless not ``check``: for :meth:`verify` to list that damage too), the
+        committed scenes are read once."""
         path = Path(path)
         if not path.is_dir():
             raise ConfigError(f"{path}: no such data store")
-        return cls(path, _read_header(path))
+        return cls(path, _read_header(path), check=check)
 
     @classmethod
     def open_for_writing(
@@ -194,7 +235,9 @@ class SceneStore:
                 )
         store = cls(path, stored, writable=True)
         store._take_lock()
-        store._recover()
+        store.repaired = store._recover(plan)
+        if store.repaired:
+            session = {**session, "repaired": store.repaired}
         store.header.setdefault("sessions", []).append(session)
         store._write_header()
         return store
@@ -209,15 +252,45 @@ class SceneStore:
             raise ConfigError(f"{self.path}: another vbes collect is writing this store (its lock is held)") from None
         self._lock = fd
 
-    def _recover(self) -> None:
-        """Remove half-written chunk files and un-commit scenes whose chunks are missing."""
+    def _recover(self, plan: list[ScenePlan]) -> list[str]:
+        """Make the store whole before writing: remove half-written chunk files, rewrite
+        missing array metadata and damaged plan arrays (both follow from the header and plan),
+        rebuild a lost commit record from the scenes that verify, and un-commit every scene
+        with a missing or damaged chunk so that it is collected again. Returns what it found."""
         for tmp in self.path.rglob("*.partial"):
             tmp.unlink(missing_ok=True)
-        self._committed = np.asarray(self.array(COMMITTED)[:], dtype=bool)
-        lost = [i for i in self.committed if not all(p.exists() for p in self.chunk_files(i))]
-        if lost:
-            self._committed[lost] = False
+        found = self._store_wide()
+        if found:
+            self._rebuild(found, plan)
+        if any(d.array == COMMITTED for d in found):  # any scene with a digest may be complete
+            candidates = [i for i in range(len(self._committed)) if self.chunk_file(DIGEST, i).exists()]
+        else:
+            self._committed = self._read_committed()
+            candidates = self.committed
+        scene_damage = [d for i in candidates for d in self.check_scene(i)]
+        bad = {d.scene for d in scene_damage}
+        self._committed[:] = False
+        self._committed[[i for i in candidates if i not in bad]] = True
+        if found or scene_damage:
             self._write_committed()
+        return [str(d) for d in found + scene_damage]
+
+    def _rebuild(self, damage: list[Damage], plan: list[ScenePlan]) -> None:
+        """Rewrite the array metadata and plan-array chunks named in ``damage`` from the
+        header and ``plan``, exactly as a new store has them (the commit record is rebuilt by
+        the caller)."""
+        template = _template(self.header, plan)
+        for name in dict.fromkeys(d.array for d in damage):
+            spec = self.specs.get(name)  # None: a group
+            for key, buf in template.items():
+                if key == f"{name}/zarr.json" or (
+                    spec is not None and spec.plan and name != COMMITTED and key.startswith(f"{name}/")
+                ):
+                    atomic_write_bytes(self.path / key, buf.to_bytes(), fsync=True)
+            self._arrays.pop(name, None)
+        left = [d for d in self._store_wide() if d.array != COMMITTED]
+        if left:
+            raise self._refuse(left[0], "could not be rebuilt from the plan")
 
     def close(self) -> None:
         if self._lock is not None:
@@ -245,16 +318,149 @@ class SceneStore:
         if name not in self._arrays:
             with zarr.config.set({"array.write_empty_chunks": True}):
                 group = zarr.open_group(str(self.path), mode="r+" if self._writable else "r")
-                self._arrays[name] = group[name]  # type: ignore[assignment]
+                try:
+                    self._arrays[name] = group[name]  # type: ignore[assignment]
+                except (KeyError, ValueError) as err:
+                    raise StoreDamagedError(
+                        f"{self.path}: {name}: array metadata missing or unreadable ({type(err).__name__})"
+                    ) from None
         return self._arrays[name]
 
     def result_specs(self) -> list[ArraySpec]:
-        """The arrays a worker fills for each scene, in layout order."""
-        return [spec for spec in self.specs.values() if not spec.plan]
+        """The arrays a worker fills for each scene, in layout order (the rows of a digest)."""
+        return [spec for spec in self.specs.values() if not spec.plan and not spec.index]
 
     def chunk_files(self, scene: int) -> list[Path]:
         """The files holding one scene's results, in :meth:`result_specs` order."""
-        return [self.path / spec.name / chunk_key(spec, scene) for spec in self.result_specs()]
+        return [self.chunk_file(spec.name, scene) for spec in self.result_specs()]
+
+    def chunk_file(self, name: str, scene: int) -> Path:
+        """The file of one scene's chunk (or shard) of array ``name``."""
+        return self.path / name / chunk_key(self.specs[name], scene)
+
+    # ------------------------------------------------------------------ checking
+    def _store_wide(self) -> list[Damage]:
+        """Damage to what every scene depends on: array metadata, plan arrays (against the
+        header's ``plan_chunks``) and the commit record."""
+        out: list[Damage] = []
+        recorded = self.header.get("plan_chunks", {})
+        for group in dict.fromkeys(name.split("/")[0] for name in self.specs):
+            if not (self.path / group / "zarr.json").is_file():
+                out.append(Damage(None, group, "group metadata (zarr.json) is missing"))
+        for spec in self.specs.values():
+            try:
+                json.loads((self.path / spec.name / "zarr.json").read_bytes())
+            except FileNotFoundError:
+                out.append(Damage(None, spec.name, "array metadata (zarr.json) is missing"))
+                continue
+            except (OSError, ValueError):
+                out.append(Damage(None, spec.name, "array metadata (zarr.json) is unreadable"))
+                continue
+            if spec.name == COMMITTED:
+                try:
+                    self._read_committed()
+                except StoreDamagedError as err:
+                    out.append(Damage(None, COMMITTED, str(err).split(f"{COMMITTED}: ", 1)[-1]))
+            elif spec.plan:
+                for key, (size, digest) in recorded.get(spec.name, {}).items():
+                    problem = _file_problem(self.path / spec.name / key, size, int(digest, 16))
+                    if problem:
+                        out.append(Damage(None, spec.name, f"chunk {key} {problem}"))
+        return out
+
+    def _read_committed(self) -> np.ndarray:
+        if not (self.path / COMMITTED / "c.0").is_file():
+            raise StoreDamagedError(f"{self.path}: {COMMITTED}: missing (the record of which scenes are complete)")
+        try:
+            return np.asarray(self.array(COMMITTED)[:], dtype=bool)
+        except StoreDamagedError:
+            raise
+        except Exception as err:  # zarr/numcodecs raise many types for a damaged chunk
+            raise StoreDamagedError(f"{self.path}: {COMMITTED}: unreadable ({type(err).__name__})") from None
+
+    def _digest(self, scene: int) -> np.ndarray | Damage:
+        """The scene's recorded (size, hash) per result chunk, or the damage of its digest."""
+        if scene in self._digests:
+            return self._digests[scene]
+        if not self.chunk_file(DIGEST, scene).is_file():
+            return Damage(scene, DIGEST, "missing")
+        try:
+            value = np.asarray(self.array(DIGEST)[scene], dtype=np.uint64)
+        except StoreDamagedError:
+            raise
+        except Exception as err:  # a CRC32C mismatch or a truncated chunk
+            return Damage(scene, DIGEST, f"unreadable ({type(err).__name__})")
+        self._digests[scene] = value
+        return value
+
+    def check_scene(self, scene: int, names: list[str] | None = None, full: bool = True) -> list[Damage]:
+        """Damage to scene ``scene``'s result chunks (``names``: only those arrays), checked
+        against its digest: missing, of another size, or (``full``) of other content."""
+        digest = self._digest(scene)
+        if isinstance(digest, Damage):
+            return [digest]
+        out = []
+        for k, spec in enumerate(self.result_specs()):
+            if names is not None and spec.name not in names:
+                continue
+            size, h = (int(v) for v in digest[k])
+            problem = _file_problem(self.chunk_file(spec.name, scene), size, h if full else None)
+            if problem:
+                out.append(Damage(scene, spec.name, problem))
+        return out
+
+    def verify(self, full: bool = True, progress: bool = False) -> tuple[list[Damage], int]:
+        """Every damaged piece of the store (store-wide arrays, then each committed scene or,
+        with the commit record lost, each scene that has a digest), and the scenes checked."""
+        out = self._store_wide()
+        try:
+            scenes = [int(i) for i in np.flatnonzero(self._read_committed())]
+        except StoreDamagedError:
+            scenes = [i for i in range(int(self.header["scenes"])) if self.chunk_file(DIGEST, i).exists()]
+        for scene in tqdm(scenes, desc="verify", unit="scene", disable=not progress):
+            out += self.check_scene(scene, full=full)
+        return out, len(scenes)
+
+    def _refuse(self, damage: Damage, what: str = "") -> StoreDamagedError:
+        return StoreDamagedError(
+            f"{self.path}: {damage}{f' ({what})' if what else ''}; `vbes data verify {self.path}` lists all "
+            "damage, and rerunning the `vbes collect` command that made the store repairs it"
+        )
+
+    # ------------------------------------------------------------------ reading
+    def read(self, name: str, scenes: int | list[int] | np.ndarray | None = None) -> np.ndarray:
+        """Array ``name`` for ``scenes`` (one index, a list, or None: every committed scene),
+        each result chunk checked against its digest first (plan arrays are checked when the
+        store is opened); a missing or damaged chunk raises :class:`StoreDamagedError`."""
+        spec = self.specs.get(name)
+        if spec is None or spec.index:
+            raise ConfigError(f"{self.path}: no array {name!r} in the store layout")
+        one = isinstance(scenes, (int, np.integer))
+        rows = np.atleast_1d(np.asarray(self.committed if scenes is None else scenes, dtype=np.int64))
+        if spec.plan:
+            data = np.asarray(self.array(name)[:])
+            return data[int(rows[0])] if one else data[rows]
+        for scene in rows:
+            for damage in self.check_scene(int(scene), [name]):
+                raise self._refuse(damage)
+        if one:
+            return np.asarray(self.array(name)[int(rows[0])])
+        if not len(rows):
+            return np.zeros((0, *spec.shape), dtype=spec.dtype)
+        return np.asarray(self.array(name).get_orthogonal_selection((rows,)))
+
+    def read_views(self, name: str, scene: int, views: np.ndarray | list[int]) -> np.ndarray:
+        """Views ``views`` of scene ``scene`` of a per-camera array, its chunk checked first."""
+        for damage in self.check_scene(int(scene), [name]):
+            raise self._refuse(damage)
+        return np.asarray(self.array(name).get_orthogonal_selection((int(scene), np.asarray(views, dtype=np.int64))))
+
+    def check_readable(self, scenes: list[int] | np.ndarray, full: bool = False) -> None:
+        """Refuse (one line) if any result chunk of ``scenes`` is missing or of the wrong size
+        (``full``: or of other content): a check for a reader about to use those scenes."""
+        for scene in scenes:
+            for damage in self.check_scene(int(scene), full=full):
+                raise self._refuse(damage)
 
     # ------------------------------------------------------------------ writing
     def write_encoded(self, scene: int, chunks: dict[str, bytes]) -> None:
@@ -263,11 +469,16 @@ class SceneStore:
         assert self._writable, "store opened read-only"
         if self._committed[scene]:
             raise RuntimeError(f"{self.path}: scene {scene} is already committed")
-        for spec, path in zip(self.result_specs(), self.chunk_files(scene), strict=True):
+        digest = np.zeros((len(self.result_specs()), 2), dtype=np.uint64)
+        for k, (spec, path) in enumerate(zip(self.result_specs(), self.chunk_files(scene), strict=True)):
             data = chunks.get(spec.name)
             if not isinstance(data, bytes):
                 raise RuntimeError(f"{spec.name}: the worker sent no encoded chunk for scene {scene}")
             atomic_write_bytes(path, data, fsync=True)
+            digest[k] = (len(data), chunk_digest(data))
+        self.array(DIGEST)[scene] = digest
+        _fsync(self.chunk_file(DIGEST, scene))
+        self._digests[scene] = digest
         self._committed[scene] = True
         self._write_committed()
 
@@ -297,6 +508,8 @@ def _fsync(path: Path) -> None:
 
 def array_options(spec: ArraySpec) -> dict[str, Any]:
     """Chunking and codecs of a per-scene result array (the store and the encoder share them)."""
+    if spec.index:
+        return {"chunk_key_encoding": _KEYS, "chunks": (1, *spec.shape), "compressors": _CHECKED}
     if spec.per_view:
         return {
             "chunk_key_encoding": _KEYS,
@@ -318,7 +531,7 @@ class SceneEncoder:
     writer's work), so the one writer only moves bytes and scales to many workers."""
 
     def __init__(self, specs: list[ArraySpec]):
-        self.specs = [s for s in specs if not s.plan]
+        self.specs = [s for s in specs if not s.plan and not s.index]
         self._files: dict[str, Any] = {}
         with zarr.config.set({"array.write_empty_chunks": True}):
             group = zarr.create_group(store=MemoryStore(self._files))
@@ -341,6 +554,62 @@ class SceneEncoder:
         return out
 
 
+def _build(store: Any, header: dict[str, Any], plan: list[ScenePlan]) -> None:
+    """Write a new store's group, every array's metadata, the plan arrays and an empty commit
+    record into ``store`` (a folder path or a MemoryStore): one recipe for creating a store
+    and for rebuilding pieces of a damaged one."""
+    group = zarr.create_group(store=store, attributes={HEADER_KEY: header})
+    arrays = _plan_arrays(header, plan)
+    for spec in layout(header["views"], header["height"], header["width"], header["trials_per_scene"]):
+        if spec.plan:
+            checked = {"compressors": _CHECKED, "chunks": (header["scenes"],)} if spec.name == COMMITTED else {}
+            data = arrays[spec.name].astype(spec.dtype)
+            group.create_array(spec.name, data=data, chunk_key_encoding=_KEYS, **checked)
+        else:
+            shape = (header["scenes"], *spec.shape)
+            group.create_array(spec.name, shape=shape, dtype=spec.dtype, fill_value=0, **array_options(spec))
+
+
+def _template(header: dict[str, Any], plan: list[ScenePlan]) -> dict[str, Any]:
+    """The files of a new store for ``header`` and ``plan``, in memory (key: relative path)."""
+    files: dict[str, Any] = {}
+    _build(MemoryStore(files), header, plan)
+    return files
+
+
+def _plan_chunks(header: dict[str, Any], plan: list[ScenePlan]) -> dict[str, dict[str, list]]:
+    """Size and BLAKE2b (hex) of every chunk file of every plan array but the commit record."""
+    out: dict[str, dict[str, list]] = {}
+    for key, buf in sorted(_template(header, plan).items()):
+        name, _, file = key.rpartition("/")
+        if file == "zarr.json" or name == COMMITTED or not name:
+            continue
+        data = buf.to_bytes()
+        out.setdefault(name, {})[file] = [len(data), f"{chunk_digest(data):016x}"]
+    return out
+
+
+def _file_problem(path: Path, size: int, digest: int | None) -> str | None:
+    """What is wrong with a chunk file recorded as ``size`` bytes hashing to ``digest``
+    (None: the size only), or None."""
+    try:
+        have = path.stat().st_size
+    except FileNotFoundError:
+        return "missing"
+    except OSError as err:
+        return f"unreadable ({err.strerror})"
+    if have != size:
+        return f"truncated ({have} of {size} bytes)" if have < size else f"{have} bytes, {size} recorded"
+    if digest is not None:
+        try:
+            data = path.read_bytes()
+        except OSError as err:
+            return f"unreadable ({err.strerror})"
+        if chunk_digest(data) != digest:
+            return "content differs from its recorded digest"
+    return None
+
+
 def _create(path: Path, header: dict[str, Any], plan: list[ScenePlan]) -> None:
     """Build a new store (header, every array, the plan arrays, an empty commit mask) in a
     temporary folder and rename it into place, so a store is never seen half-created."""
@@ -350,15 +619,9 @@ def _create(path: Path, header: dict[str, Any], plan: list[ScenePlan]) -> None:
         if not (pid.isdigit() and _alive(int(pid))):
             shutil.rmtree(stale, ignore_errors=True)
     tmp = path.parent / f".{path.name}.creating-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    header = {**header, "plan_chunks": _plan_chunks(header, plan)}
     try:
-        group = zarr.create_group(store=str(tmp), attributes={HEADER_KEY: header})
-        arrays = _plan_arrays(header, plan)
-        for spec in layout(header["views"], header["height"], header["width"], header["trials_per_scene"]):
-            if spec.plan:
-                group.create_array(spec.name, data=arrays[spec.name].astype(spec.dtype), chunk_key_encoding=_KEYS)
-            else:
-                shape = (header["scenes"], *spec.shape)
-                group.create_array(spec.name, shape=shape, dtype=spec.dtype, fill_value=0, **array_options(spec))
+        _build(str(tmp), header, plan)
         with contextlib.suppress(FileNotFoundError):
             path.rmdir()  # an empty folder the user made is replaced
         os.rename(tmp, path)

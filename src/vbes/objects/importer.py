@@ -6,16 +6,16 @@ brought to metres, turned upright (``up_axis``) and onto a resting face, rescale
 ``size_range``, decomposed and validated. The result is an *imported set*: a folder with
 ``manifest.json`` and one ``objects/<name>.npz`` per accepted object, which any catalogue
 lists in ``CatalogueConfig.imported``. Rejected files are listed in the manifest with the
-reason. The folder is written under a temporary name and renamed when complete.
+reason. The folder is written beside ``out`` and renamed into place only when complete and
+holding at least one object, so a failed import never costs the previous set.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import os
 import re
-import shutil
-import tempfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,13 +25,14 @@ import numpy as np
 import trimesh
 
 from vbes.config import ConfigError, read_json, require
-from vbes.files import atomic_write_bytes
+from vbes.files import atomic_write_bytes, claim_folder, staging_folder
 from vbes.objects.collision import DecompositionConfig, pack_pieces, unpack_pieces
 from vbes.objects.meshes import MAX_SIZE, MIN_SIZE, CheckedMesh, MeshError, check_mesh, load_mesh_file, to_object
 from vbes.objects.model import ObjectModel
 
 MESH_SUFFIXES = (".obj", ".stl", ".glb", ".gltf", ".ply", ".off")
 MANIFEST_VERSION = 1
+KIND = "imported object set"
 _UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _AXES = {
     "+z": np.eye(3),
@@ -89,6 +90,8 @@ class ImportReport:
     out: Path
     accepted: list[dict[str, Any]]
     rejected: list[dict[str, str]]
+    written: bool = True
+    """False when no mesh was accepted: ``out`` was left as it was."""
 
 
 def _unit_scale(extent: float, units: str) -> float:
@@ -99,6 +102,20 @@ def _unit_scale(extent: float, units: str) -> float:
     if extent > 1.5:
         return 0.01
     return 1.0
+
+
+def _unit_name(scale: float) -> str:
+    return next(k for k, v in _UNITS.items() if v == scale)
+
+
+def units_note(entry: dict[str, Any]) -> str | None:
+    """What ``--units auto`` took a manifest entry's file units to be, or None if they were given."""
+    if not entry.get("units_auto"):
+        return None
+    extent = float(entry["file_extent"])
+    metres = extent * _UNITS[entry["units"]]
+    shown = f"{extent:.1f}" if extent >= 1 else f"{extent:.3g}"
+    return f"units auto: took it as {entry['units']} (largest extent {shown} -> {metres:.3f} m); pass --units if not"
 
 
 def _rest_pose(mesh: trimesh.Trimesh, rest: str) -> np.ndarray:
@@ -115,12 +132,17 @@ def _rest_pose(mesh: trimesh.Trimesh, rest: str) -> np.ndarray:
     return pose
 
 
-def normalise_mesh(mesh: trimesh.Trimesh, source: str, config: ImportConfig) -> tuple[CheckedMesh, float]:
-    """Checked mesh in metres, upright on a resting face, sized into ``size_range``; and the
-    overall scale applied to the file's coordinates."""
+def normalise_mesh(
+    mesh: trimesh.Trimesh, source: str, config: ImportConfig
+) -> tuple[CheckedMesh, float, dict[str, Any]]:
+    """Checked mesh in metres, upright on a resting face, sized into ``size_range``; the overall
+    scale applied to the file's coordinates; and the units taken (for the manifest, so a guess
+    by ``auto`` is visible)."""
     checked = check_mesh(mesh, source, remesh=config.remesh_open)
-    unit = _unit_scale(float(checked.visual.extents.max()), config.units)
-    size = float(checked.visual.extents.max()) * unit
+    extent = float(checked.visual.extents.max())
+    unit = _unit_scale(extent, config.units)
+    units = {"units": _unit_name(unit), "units_auto": config.units == "auto", "file_extent": extent}
+    size = extent * unit
     if not MIN_SIZE <= size <= MAX_SIZE:
         raise MeshError(f"{source}: absurd size {size:.3g} m after unit conversion (x{unit:g}); set --units")
     up = np.eye(4)
@@ -130,7 +152,7 @@ def normalise_mesh(mesh: trimesh.Trimesh, source: str, config: ImportConfig) -> 
     lo, hi = config.size_range
     fit = float(np.clip(size, lo, hi)) / size
     checked.apply_transform(np.diag([unit * fit] * 3 + [1.0]))
-    return checked, unit * fit
+    return checked, unit * fit, units
 
 
 def _object_name(category: str, stem: str, taken: set[str]) -> str:
@@ -163,61 +185,78 @@ def find_mesh_files(src: Path, root_category: str) -> list[tuple[str, Path]]:
     return found
 
 
-def import_meshes(src: Path, out: Path, config: ImportConfig | None = None, validator: Any = None) -> ImportReport:
-    """Import every mesh under ``src`` into the imported set ``out`` (replaced if it exists)."""
+class _NothingAcceptedError(Exception):
+    """Every mesh was rejected: the staged set is dropped and ``out`` keeps what it held."""
+
+
+def import_meshes(
+    src: Path, out: Path, config: ImportConfig | None = None, validator: Any = None, overwrite: bool = False
+) -> ImportReport:
+    """Import every mesh under ``src`` into the imported set ``out``. A previous imported set
+    there is replaced, anything else only with ``overwrite`` (ConfigError otherwise); when no
+    mesh is accepted nothing is written and ``out`` is left as it was (see ``rejected``)."""
     config = config or ImportConfig()
     config.validate()
     src, out = Path(src), Path(out)
+    claim_folder(out, KIND, overwrite=overwrite, recognise=lambda p: (p / "manifest.json").is_file())
     files = find_mesh_files(src, config.root_category)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}."))
+    accepted: list[dict[str, Any]] = []
+    rejected: list[dict[str, str]] = []
+    try:
+        with staging_folder(out, KIND) as tmp:
+            (tmp / "objects").mkdir()
+            os.chmod(tmp / "objects", 0o755)  # world-readable whatever the umask, like the set itself
+            accepted, rejected = _import_files(files, tmp, config, validator)
+            if not accepted:
+                raise _NothingAcceptedError
+            manifest = {
+                "version": MANIFEST_VERSION,
+                "name": config.name or src.name,
+                "objects": accepted,
+                "rejected": rejected,
+            }
+            atomic_write_bytes(tmp / "manifest.json", json.dumps(manifest, indent=2).encode())
+    except _NothingAcceptedError:
+        return ImportReport(out, accepted, rejected, written=False)
+    return ImportReport(out, accepted, rejected)
+
+
+def _import_files(
+    files: list[tuple[str, Path]], tmp: Path, config: ImportConfig, validator: Any
+) -> tuple[list[dict[str, Any]], list[dict[str, str]]]:
+    """Normalise, check and save each file into ``tmp``: the manifest entries of the accepted
+    objects and the rejected files with their reasons."""
     accepted: list[dict[str, Any]] = []
     rejected: list[dict[str, str]] = []
     taken: set[str] = set()
-    try:
-        for category, path in files:
-            try:
-                mesh, scale = normalise_mesh(load_mesh_file(path), str(path), config)
-                name = _object_name(category, path.stem, taken)
-                obj = to_object(mesh, name, category, _category_rgba(category), str(path), config.decomposition)
-                if validator is not None:
-                    reason = validator(obj, "upright")
-                    if reason is not None:
-                        raise MeshError(f"{path}: fails the settle check: {reason}")
-            except MeshError as err:
-                rejected.append({"source": str(path), "reason": str(err)})
-                continue
-            rel = f"objects/{name}.npz"
-            save_object(obj, tmp / rel)
-            accepted.append(
-                {
-                    "name": name,
-                    "category": category,
-                    "file": rel,
-                    "source": str(path),
-                    "scale": scale,
-                    "size_m": float(obj.extents.max()),
-                    "pieces": len(obj.collision),
-                    "remeshed": mesh.remeshed,
-                }
-            )
-        manifest = {
-            "version": MANIFEST_VERSION,
-            "name": config.name or src.name,
-            "objects": accepted,
-            "rejected": rejected,
-        }
-        atomic_write_bytes(tmp / "manifest.json", json.dumps(manifest, indent=2).encode())
-        old = out.with_name(f".{out.name}.old")
-        if out.exists():
-            shutil.rmtree(old, ignore_errors=True)
-            out.rename(old)
-        tmp.rename(out)
-        shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return ImportReport(out, accepted, rejected)
+    for category, path in files:
+        try:
+            mesh, scale, units = normalise_mesh(load_mesh_file(path), str(path), config)
+            name = _object_name(category, path.stem, taken)
+            obj = to_object(mesh, name, category, _category_rgba(category), str(path), config.decomposition)
+            if validator is not None:
+                reason = validator(obj, "upright")
+                if reason is not None:
+                    raise MeshError(f"{path}: fails the settle check: {reason}")
+        except MeshError as err:
+            rejected.append({"source": str(path), "reason": str(err)})
+            continue
+        rel = f"objects/{name}.npz"
+        save_object(obj, tmp / rel)
+        accepted.append(
+            {
+                "name": name,
+                "category": category,
+                "file": rel,
+                "source": str(path),
+                "scale": scale,
+                **units,
+                "size_m": float(obj.extents.max()),
+                "pieces": len(obj.collision),
+                "remeshed": mesh.remeshed,
+            }
+        )
+    return accepted, rejected
 
 
 def save_object(obj: ObjectModel, path: Path) -> None:

@@ -65,11 +65,30 @@ def voxel_remesh(mesh: trimesh.Trimesh, divisions: int = REMESH_DIVISIONS) -> tr
     return solid
 
 
+def _flatness(mesh: trimesh.Trimesh) -> str | None:
+    """Why a mesh whose faces all lie in one plane (or on one line) can never be an object."""
+    used = np.unique(mesh.faces)
+    points = np.asarray(mesh.vertices)[used[used < len(mesh.vertices)]]
+    sv = np.zeros(3)
+    if len(points) >= 3:
+        sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    n = len(mesh.faces)
+    if sv[1] <= 1e-9 * sv[0] or sv[0] == 0:
+        return f"degenerate mesh: all {n} faces have zero area (their points lie on one line)"
+    if sv[2] <= 1e-6 * sv[0]:
+        what = "its only face is a single triangle" if n == 1 else f"all {n} faces lie in one plane"
+        return f"flat mesh: {what} (zero volume); an object needs thickness"
+    return None
+
+
 def _check_mesh(mesh: trimesh.Trimesh, source: str, remesh: bool) -> CheckedMesh:
-    if len(mesh.faces) == 0 or len(mesh.vertices) < 4:
+    if len(mesh.faces) == 0:
         raise MeshError(f"{source}: empty mesh (no faces)")
     if not np.all(np.isfinite(mesh.vertices)):
         raise MeshError(f"{source}: vertices contain NaN or inf")
+    flat = _flatness(mesh)
+    if flat is not None:
+        raise MeshError(f"{source}: {flat}")
     mesh = mesh.copy()
     mesh.merge_vertices(merge_tex=True, merge_norm=True)
     mesh.update_faces(mesh.nondegenerate_faces())
