@@ -43,7 +43,7 @@ def test_scenes_writes_views_video_and_summary(tmp_path, capsys):
     assert summary[0]["success"] is True and summary[0]["final_distance_m"] < 0.05
     assert (tmp_path / "grasp" / "views.png").stat().st_size > 10_000
     assert (tmp_path / "grasp" / "episode.mp4").stat().st_size > 10_000
-    assert not list(tmp_path.rglob(".*"))  # no temporary files left behind
+    assert [p.name for p in tmp_path.rglob(".*")] == [".vbes-output"]  # the marker; no temporary files
 
 
 def _parsers(parser):

@@ -63,7 +63,7 @@ def _kinds(store: Path) -> list[tuple[str, int | None, Path]]:
         if spec.plan:
             chunk = next(p for p in (store / name).iterdir() if p.name != "zarr.json")
             out.append((name, None, chunk))
-    out.append(("scenes/rgb", None, store / "scenes" / "rgb" / "zarr.json"))
+    out.append(("scenes/rgb", None, store / "scenes" / "rgb" / "zarr.json"))  # array and group metadata
     out.append(("trials/success", None, store / "trials" / "success" / "zarr.json"))
     out.append(("scenes", None, store / "scenes" / "zarr.json"))
     return out
@@ -140,6 +140,7 @@ def test_every_fault_is_found_refused_and_repaired(clean, config, tmp_path, caps
         shutil.copytree(clean, damaged)
         cases = []
         for name, scene, path in kinds:
+            label = f"{name}/zarr.json" if path.name == "zarr.json" else name
             if fault == "alter" and path.name == "zarr.json":
                 continue  # a changed byte in JSON may still be valid JSON of the same meaning
             one = tmp_path / fault / "one" / "store"
@@ -152,7 +153,7 @@ def test_every_fault_is_found_refused_and_repaired(clean, config, tmp_path, caps
             must = {r for r in refused if _must_refuse(r, name, scene, fault)}
             assert {r for r, v in refused.items() if v} == must, (fault, name, scene, refused)
             _damage(damaged / path.relative_to(clean), fault)
-            cases.append((name, scene, sorted(r for r, v in refused.items() if v)))
+            cases.append((label, scene, sorted(r for r, v in refused.items() if v)))
         code = main(["data", "verify", str(damaged), "--no-progress"])
         assert code == 1
         report = collect(config, damaged, workers=1, progress=False)
@@ -167,7 +168,22 @@ def test_every_fault_is_found_refused_and_repaired(clean, config, tmp_path, caps
         print(f"\nfault-injection: {len(table)} cases, lost 0")
         for fault, name, scene, refused, outcome in table:
             where = "store-wide" if scene is None else f"scene {scene}"
-            print(f"  {fault:<8} {name:<24} {where:<10} refused by {','.join(refused) or '-':<18} {outcome}")
+            print(f"  {fault:<8} {name:<28} {where:<10} refused by {','.join(refused) or '-':<18} {outcome}")
+
+
+@pytest.mark.parametrize("fault", ["delete", "alter"])
+def test_training_refuses_a_damaged_store_in_one_line(clean, tmp_path, capsys, fault):
+    """A deleted chunk stops training before its first step; an altered image when it is read."""
+    out = tmp_path / "store"
+    shutil.copytree(clean, out)
+    _damage(out / "scenes" / "rgb" / "c.1.0.0.0.0", fault)
+    run = tmp_path / "run"
+    argv = ["train", "selector", "--data", str(out), "--preset", "tiny", "--steps", "2", "--out", str(run)]
+    assert main([*argv, "--no-progress", "--threads", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    problem = "missing" if fault == "delete" else "content differs from its recorded digest"
+    assert err.count("\n") == 0 and f"scene 1: scenes/rgb: {problem}" in err, err
+    assert not (run / "best.pt").exists()
 
 
 def test_resume_repairs_without_being_asked_and_reports_it(clean, config, tmp_path, capsys):

@@ -1,27 +1,105 @@
 """The ``vbes`` command line: one subcommand per job.
 
 Errors in what the user gave (configs, options, files) print one line naming the field and
-exit with status 2; nothing is left half-written.
+exit with status 2; nothing is left half-written. Errors of the system (permissions, a full
+disk, a path that is not a folder) print one line ``vbes: COMMAND: PATH: REASON`` and exit
+with status 1; ``vbes --debug ...`` raises them with their traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from vbes.config import ConfigError
 
+OVERWRITE_HELP = (
+    "use --out even if it holds something else (a file, a data store, other files or another kind of "
+    "vbes output); files of the same names in it are replaced"
+)
+#: The kinds of output folders the commands of this module write (see vbes.files.claim_folder).
+SCENES_KIND = "scene check"
+OBJECTS_KIND = "object summaries folder"
+LIBRARY_EVALUATION_KIND = "library evaluation"
+PUSH_RUNS_KIND = "push training runs folder"
+DEMO_KIND = "reproduce runs folder"
+
+
+def _visible(path: Path) -> list[Path]:
+    """The entries of a folder that are not hidden (markers, partial files)."""
+    return [p for p in path.iterdir() if not p.name.startswith(".")]
+
+
+def _only(path: Path, names: set[str]) -> bool:
+    """Whether a folder holds something and only entries named ``names``."""
+    entries = _visible(path)
+    return bool(entries) and all(p.name in names for p in entries)
+
+
+def _claim_out(out: str | Path, kind: str, overwrite: bool, recognise: Callable[[Path], bool]) -> Path:
+    """Refuse an ``--out`` that holds something other than a ``kind`` (one line, status 2)."""
+    from vbes.files import claim_folder
+
+    return claim_folder(Path(out), kind, overwrite=overwrite, recognise=recognise)
+
+
+def _mark_out(out: str | Path, kind: str) -> None:
+    """Create ``out`` and record that it holds a ``kind``."""
+    from vbes.files import mark_folder
+
+    Path(out).mkdir(parents=True, exist_ok=True)
+    mark_folder(Path(out), kind)
+
+
+def _scene_check(path: Path) -> bool:
+    """A ``vbes scenes`` folder: summary.json and a folder per task."""
+    return _only(path, {"summary.json", "grasp", "push"})
+
+
+def _object_summaries(path: Path) -> bool:
+    """A ``vbes objects build`` folder: NAME/catalogue.json per catalogue (and the gallery PNG)."""
+    entries = _visible(path)
+    return bool(entries) and all((p / "catalogue.json").is_file() or p.suffix == ".png" for p in entries)
+
+
+def _library_evaluations(path: Path) -> bool:
+    """A ``vbes library evaluate`` folder: a folder with success.csv per evaluation."""
+    entries = _visible(path)
+    return bool(entries) and all((p / "success.csv").is_file() for p in entries)
+
+
+def _push_runs(path: Path) -> bool:
+    """A train-push runs folder: NAME/config.json per run, and library.json of train-push-library."""
+    entries = _visible(path)
+    return bool(entries) and all((p / "config.json").is_file() or p.name == "library.json" for p in entries)
+
+
+def _reproduce_runs(path: Path) -> bool:
+    """A ``vbes demo`` folder: a ``vbes reproduce`` run folder per task and scale."""
+    from vbes.files import output_kind
+    from vbes.reproduce import RUN_KIND, is_reproduce_run
+
+    entries = _visible(path)
+    return bool(entries) and all(output_kind(p) == RUN_KIND or is_reproduce_run(p) for p in entries)
+
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    parent = _claim_out(args.out or "runs/reproduce", DEMO_KIND, args.overwrite, _reproduce_runs)
+    _mark_out(parent, DEMO_KIND)
     from vbes.evaluation.cli import print_summary
     from vbes.reproduce import reproduce
 
     done = []
     for task in args.tasks:
         out = Path(args.out) / f"{task}-{args.scale}" if args.out else None
-        summary, report = reproduce(task, args.scale, out, workers=args.workers, progress=not args.no_progress)
+        summary, report = reproduce(
+            task, args.scale, out, workers=args.workers, progress=not args.no_progress, overwrite=args.overwrite
+        )
         done.append((summary, report))
     for summary, report in done:
         print()
@@ -30,6 +108,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_scenes(args: argparse.Namespace) -> int:
+    _mark_out(_claim_out(args.out, SCENES_KIND, args.overwrite, _scene_check), SCENES_KIND)
     from vbes.demo import run_demo
 
     results = run_demo(Path(args.out), seed=args.seed, tasks=tuple(args.tasks))
@@ -81,6 +160,7 @@ def _cmd_objects_build(args: argparse.Namespace) -> int:
     from vbes.files import atomic_write_bytes
     from vbes.objects.report import format_stats
 
+    _claim_out(args.out, OBJECTS_KIND, args.overwrite, _object_summaries)
     for name in args.catalogues:
         start = time.perf_counter()
         catalogue = _catalogue(name, args)
@@ -98,13 +178,14 @@ def _cmd_objects_build(args: argparse.Namespace) -> int:
             "repaired": list(catalogue.repaired),
             "configurations": {k: [c.__dict__ for c in v] for k, v in catalogue.configurations.items()},
         }
+        _mark_out(args.out, OBJECTS_KIND)
         atomic_write_bytes(out, json.dumps(summary, indent=1).encode())
         print(f"summary: {out}")
     return 0
 
 
 def _cmd_objects_import(args: argparse.Namespace) -> int:
-    from vbes.objects.importer import ImportConfig, import_meshes
+    from vbes.objects.importer import ImportConfig, import_meshes, units_note
     from vbes.sim.settle import SettleCheck
 
     config = ImportConfig(
@@ -117,12 +198,16 @@ def _cmd_objects_import(args: argparse.Namespace) -> int:
         remesh_open=not args.no_remesh,
     )
     validator = None if args.no_validate else SettleCheck()
-    report = import_meshes(Path(args.dir), Path(args.out), config, validator)
+    report = import_meshes(Path(args.dir), Path(args.out), config, validator, overwrite=args.overwrite)
     for e in report.accepted:
         print(f"imported {e['name']:<28} {e['category']:<10} {e['size_m'] * 100:5.1f} cm  {e['pieces']:>2} pieces")
+        note = units_note(e)
+        if note:
+            print(f"         {note}")
     for e in report.rejected:
         print(f"rejected {e['reason']}")
-    print(f"{len(report.accepted)} imported, {len(report.rejected)} rejected -> {report.out}")
+    where = report.out if report.written else f"nothing written, {report.out} left as it was"
+    print(f"{len(report.accepted)} imported, {len(report.rejected)} rejected -> {where}")
     return 0 if report.accepted else 1
 
 
@@ -176,8 +261,10 @@ def _cmd_library_evaluate(args: argparse.Namespace) -> int:
     from vbes.behaviors.evaluate import evaluate_library, format_summary, library_spec, write_results
 
     spec = library_spec(args.library)
+    _claim_out(args.out, LIBRARY_EVALUATION_KIND, args.overwrite, _library_evaluations)
     result = evaluate_library(spec, args.catalogue, args.split, args.seeds, args.workers, args.max_configurations)
     out = Path(args.out) / f"{spec.name}-{Path(args.catalogue).stem}-{args.split}"
+    _mark_out(args.out, LIBRARY_EVALUATION_KIND)
     paths = write_results(result, out, f"{spec.name} on {args.catalogue} ({args.split}, {args.seeds} seed(s))")
     print(format_summary(result.summary()))
     print(f"results: {paths['csv']}, {paths['summary']}, {paths['heatmap']}")
@@ -248,12 +335,16 @@ def _cmd_library_train_push(args: argparse.Namespace) -> int:
         if key in cli:
             cli[key] = list(cli[key])
     config = from_dict(PushTrainConfig, deep_merge(base, cli), "train")
+    _claim_out(config.out, PUSH_RUNS_KIND, args.overwrite, _push_runs)
+    config.validate()
+    _mark_out(config.out, PUSH_RUNS_KIND)
     summary = train_push(config)
     print(json.dumps(summary, indent=1))
     return 0
 
 
 def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
+    _claim_out(args.out, PUSH_RUNS_KIND, args.overwrite, _push_runs)
     from vbes.behaviors.push_training import PushLibraryPlan, PushTrainConfig, train_push_library
     from vbes.config import read_json
 
@@ -278,6 +369,7 @@ def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
         specialist_overrides=read_json(args.specialist_config) if args.specialist_config else {},
         base=base,
     )
+    _mark_out(args.out, PUSH_RUNS_KIND)
     spec = train_push_library(plan)
     print(f"library: {Path(args.out) / 'library.json'} ({len(spec.behaviors)} behaviors)")
     return 0
@@ -295,6 +387,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="vbes",
         description="Visually-grounded libraries of behaviors: simulation, libraries, selector, evaluation.",
     )
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="on an error, raise it with its full traceback instead of printing one line (before COMMAND)",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     demo = sub.add_parser(
@@ -307,6 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--tasks", nargs="+", choices=["grasp", "push"], default=["grasp", "push"], help="tasks to run")
     demo.add_argument("--scale", choices=["tiny", "small", "paper"], default="tiny", help="preset scale (default tiny)")
     demo.add_argument("--out", default=None, help="parent folder (default runs/reproduce; TASK-SCALE under it)")
+    demo.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     demo.add_argument("--workers", type=int, default=None, help="simulation workers (default: all cores)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bars")
     demo.set_defaults(func=_cmd_demo)
@@ -318,6 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
         "object box), run one scripted episode per task and write a video of it.",
     )
     scenes.add_argument("--out", default="runs/scenes", help="output folder (default: runs/scenes)")
+    scenes.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     scenes.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
     scenes.add_argument("--tasks", nargs="+", choices=["grasp", "push"], default=["grasp", "push"], help="tasks")
     scenes.set_defaults(func=_cmd_scenes)
@@ -411,6 +510,7 @@ def build_parser() -> argparse.ArgumentParser:
         "and draw configurations. Writes <out>/<name>/catalogue.json.",
     )
     build.add_argument("--out", default="runs/objects", help="summary folder (default: runs/objects)")
+    build.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     build.add_argument("--no-validate", action="store_true", help="skip the settle check")
 
     catalogue_command(
@@ -432,7 +532,17 @@ def build_parser() -> argparse.ArgumentParser:
         "configs list such folders in 'imported'. Rejected files are printed with the reason.",
     )
     imp.add_argument("dir", help="folder of meshes")
-    imp.add_argument("--out", required=True, help="imported-set folder to write (replaced if present)")
+    imp.add_argument(
+        "--out",
+        required=True,
+        help="imported-set folder to write; a previous imported set there is replaced once the new one "
+        "is complete (and kept if every mesh is rejected); anything else there is refused",
+    )
+    imp.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace whatever --out holds (a file, a data store, any folder), not only a previous imported set",
+    )
     imp.add_argument("--name", default=None, help="set name (default: the folder name)")
     imp.add_argument("--units", choices=["auto", "m", "cm", "mm"], default="auto", help="file units (default: auto)")
     imp.add_argument(
@@ -492,6 +602,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", type=int, default=1, help="episodes per configuration and behavior (default: 1)")
     ev.add_argument("--max-configurations", type=int, default=None, help="use only the first N configurations")
     ev.add_argument("--out", default="runs/library", help="output folder (default: runs/library)")
+    ev.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     ev.set_defaults(func=_cmd_library_evaluate)
 
     mc = lib_sub.add_parser(
@@ -557,6 +668,7 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=None, help="env steps")
     tp.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
     tp.add_argument("--out", default=None, help="runs folder (default: runs/push)")
+    tp.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     tp.set_defaults(func=_cmd_library_train_push)
     tl = lib_sub.add_parser(
         "train-push-library",
@@ -600,6 +712,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--eval-every", type=int, default=20_000, help="env steps between evaluations and checkpoints (default 20k)"
     )
     tl.add_argument("--out", default="runs/push", help="runs folder (default: runs/push)")
+    tl.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     tl.set_defaults(func=_cmd_library_train_push_library)
 
     zoo = lib_sub.add_parser(
@@ -626,6 +739,7 @@ def build_parser() -> argparse.ArgumentParser:
     zr = zoo_sub.add_parser("retrain", help="train an entry's recorded config from scratch")
     zr.add_argument("name", help="zoo entry")
     zr.add_argument("--out", default="runs/zoo-retrain", help="runs folder (default: runs/zoo-retrain)")
+    zr.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     zr.set_defaults(func=_cmd_zoo_retrain)
     return parser
 
@@ -659,17 +773,97 @@ def _cmd_zoo_retrain(args: argparse.Namespace) -> int:
 
     from vbes.behaviors import zoo
 
+    _claim_out(args.out, PUSH_RUNS_KIND, args.overwrite, _push_runs)
+    if args.name in zoo.entries("push"):  # else retrain names the known entries
+        _mark_out(args.out, PUSH_RUNS_KIND)
     print(json.dumps(zoo.retrain(args.name, args.out), indent=1))
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def _command_words(parser: argparse.ArgumentParser, args: argparse.Namespace | None) -> list[str]:
+    """The subcommand words ``args`` ran, e.g. ``["data", "info"]``."""
+    words: list[str] = []
+    while args is not None:
+        sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+        if sub is None or getattr(args, sub.dest, None) not in sub.choices:
+            break
+        words.append(getattr(args, sub.dest))
+        parser = sub.choices[words[-1]]
+    return words
+
+
+def _os_error(err: BaseException) -> OSError | None:
+    """``err`` if it is an OSError, else the OSError it was raised from (``raise ... from err``)."""
+    for _ in range(8):
+        if isinstance(err, OSError):
+            return err
+        if err.__cause__ is None:
+            return None
+        err = err.__cause__
+    return None
+
+
+#: The temporary names a file or folder is written under before its rename (vbes.files, the data store).
+_TEMPORARY = re.compile(r"\.(?P<name>.+)\.(?:[a-z0-9_]{8}\.partial|(?:staging|creating)-[\w-]+)")
+
+
+def _shown_path(filename: object) -> str:
+    """``filename`` as the user named it: a temporary ``.NAME.*.partial`` beside it shows as NAME."""
+    path = os.fsdecode(filename) if isinstance(filename, (str, bytes)) else str(filename)
+    head, sep, name = path.rpartition("/")
+    temporary = _TEMPORARY.fullmatch(name)
+    return head + sep + temporary["name"] if temporary else path
+
+
+def _os_error_line(command: list[str], err: OSError) -> str:
+    """``vbes: COMMAND: PATH: REASON`` on one line."""
+    parts = ["vbes", " ".join(command)]
+    if err.filename is not None:
+        parts.append(_shown_path(err.filename))
+    parts.append(err.strerror or str(err) or type(err).__name__)
+    return " ".join(": ".join(p for p in parts if p).splitlines())
+
+
+def _silence_stdout() -> None:
+    """Point stdout at os.devnull, so the interpreter's last flush after a broken pipe does not
+    fail again (the recipe in the docs of Python's signal module)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        return int(args.func(args))
+        os.dup2(devnull, sys.stdout.fileno())
+    except (AttributeError, OSError, ValueError):
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (left open until exit)
+    finally:
+        os.close(devnull)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command: a ConfigError prints one line and gives status 2, an OSError one line
+    and 1, a closed stdout (``vbes ... | head``) ends quietly with 1; ``--debug`` raises them."""
+    parser = build_parser()
+    args = None
+    try:
+        try:
+            args = parser.parse_args(argv)
+            code = int(args.func(args))
+        except SystemExit:  # --help and usage errors: their text may meet a closed pipe too
+            sys.stdout.flush()
+            raise
+        sys.stdout.flush()
+        return code
     except ConfigError as err:
+        if getattr(args, "debug", False):
+            raise
         print(f"vbes: error: {err}", file=sys.stderr)
         return 2
+    except Exception as err:
+        os_err = _os_error(err)
+        if os_err is None or getattr(args, "debug", False):
+            raise
+        if isinstance(os_err, BrokenPipeError):
+            _silence_stdout()
+            return 1
+        print(_os_error_line(_command_words(parser, args), os_err), file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ replace until the new one is whole, and the machine-local cache folder."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
@@ -43,11 +44,17 @@ MARKER = ".vbes-output"
 
 
 def output_kind(path: Path) -> str | None:
-    """The kind recorded in a folder's marker (see :func:`claim_folder`), or None."""
+    """The kind recorded in a folder's marker (see :func:`claim_folder`), ``data store`` for an
+    interaction-label store (whose zarr.json header says so), or None."""
     try:
         return (Path(path) / MARKER).read_text().strip() or None
     except OSError:
+        pass
+    try:
+        meta = json.loads((Path(path) / "zarr.json").read_bytes())
+    except (OSError, ValueError):
         return None
+    return "data store" if isinstance(meta, dict) and "vbes_data" in meta.get("attributes", {}) else None
 
 
 def mark_folder(path: Path, kind: str) -> None:
@@ -75,16 +82,17 @@ def claim_folder(
         return path
     if not path.is_dir():
         raise ConfigError(
-            f"{flag} {path}: is a file, expected a folder for a {kind}; choose another {flag} or pass --overwrite"
+            f"{flag} {path}: is a file, expected a folder for the {kind}; choose another {flag} or pass --overwrite"
         )
     have = output_kind(path)
     if have == kind or (have is None and recognise is not None and recognise(path)):
         return path
     if have is None and not any(path.iterdir()):
         return path
-    what = f"a {have}" if have else "files vbes did not write"
+    what = f"vbes output of another kind ({have})" if have else "files vbes did not write"
     raise ConfigError(
-        f"{flag} {path}: holds {what}, not a {kind}; choose another {flag} or pass --overwrite to replace it"
+        f"{flag} {path}: holds {what}, not this command's output ({kind}); "
+        f"choose another {flag} or pass --overwrite to replace it"
     )
 
 

@@ -27,7 +27,12 @@ from pathlib import Path
 from typing import Any
 
 from vbes.config import ConfigError, deep_merge, from_dict, read_json, to_dict
-from vbes.files import atomic_write_bytes
+from vbes.files import atomic_write_bytes, claim_folder, mark_folder
+
+#: The kind of a run folder (see :func:`vbes.files.claim_folder`).
+RUN_KIND = "reproduce run"
+#: What a run folder holds.
+RUN_ENTRIES = {"stages", "library.json", "data", "selector", "baselines", "report"}
 
 
 @dataclass
@@ -191,6 +196,14 @@ def ablation_runs(config: Any, folder: Path) -> list[AblationRun]:
     ]
 
 
+def is_reproduce_run(path: Path) -> bool:
+    """Whether ``path`` is a run folder (made before runs were marked): stages/ and only what runs hold."""
+    path = Path(path)
+    if not (path / "stages").is_dir():
+        return False
+    return {p.name for p in path.iterdir() if not p.name.startswith(".")} <= RUN_ENTRIES
+
+
 def _digest(value: Any) -> str:
     return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -230,8 +243,10 @@ def reproduce(
     backend: str = "local",
     ray_address: str | None = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> tuple[dict[str, Any], Path]:
-    """Run (or resume) the pipeline; the evaluation summary and the run folder."""
+    """Run (or resume) the pipeline; the evaluation summary and the run folder. ``out`` must
+    be new, empty or a run folder, unless ``overwrite``."""
     from vbes.behaviors.evaluate import library_spec
     from vbes.data.collect import collect
     from vbes.data.plan import CollectConfig
@@ -246,6 +261,9 @@ def reproduce(
     # absolute: the stage records hold paths under it, and the same folder named from another
     # directory (or relative vs absolute) must match them
     out = (Path(out) if out is not None else Path("runs/reproduce") / f"{task}-{scale}").resolve()
+    claim_folder(out, RUN_KIND, overwrite=overwrite, recognise=is_reproduce_run)
+    out.mkdir(parents=True, exist_ok=True)
+    mark_folder(out, RUN_KIND)
     pipe = Pipeline(out)
 
     cat_config = catalogue_config(s.catalogue)

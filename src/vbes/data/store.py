@@ -345,16 +345,13 @@ class SceneStore:
         out: list[Damage] = []
         recorded = self.header.get("plan_chunks", {})
         for group in dict.fromkeys(name.split("/")[0] for name in self.specs):
-            if not (self.path / group / "zarr.json").is_file():
-                out.append(Damage(None, group, "group metadata (zarr.json) is missing"))
+            problem = _metadata_problem(self.path / group / "zarr.json")
+            if problem:
+                out.append(Damage(None, group, f"group metadata (zarr.json) is {problem}"))
         for spec in self.specs.values():
-            try:
-                json.loads((self.path / spec.name / "zarr.json").read_bytes())
-            except FileNotFoundError:
-                out.append(Damage(None, spec.name, "array metadata (zarr.json) is missing"))
-                continue
-            except (OSError, ValueError):
-                out.append(Damage(None, spec.name, "array metadata (zarr.json) is unreadable"))
+            problem = _metadata_problem(self.path / spec.name / "zarr.json")
+            if problem:
+                out.append(Damage(None, spec.name, f"array metadata (zarr.json) is {problem}"))
                 continue
             if spec.name == COMMITTED:
                 try:
@@ -561,10 +558,11 @@ def _build(store: Any, header: dict[str, Any], plan: list[ScenePlan]) -> None:
     group = zarr.create_group(store=store, attributes={HEADER_KEY: header})
     arrays = _plan_arrays(header, plan)
     for spec in layout(header["views"], header["height"], header["width"], header["trials_per_scene"]):
-        if spec.plan:
+        if spec.plan:  # every chunk written, zeros too: a chunk that is not there is a lost one
             checked = {"compressors": _CHECKED, "chunks": (header["scenes"],)} if spec.name == COMMITTED else {}
             data = arrays[spec.name].astype(spec.dtype)
-            group.create_array(spec.name, data=data, chunk_key_encoding=_KEYS, **checked)
+            with zarr.config.set({"array.write_empty_chunks": True}):
+                group.create_array(spec.name, data=data, chunk_key_encoding=_KEYS, **checked)
         else:
             shape = (header["scenes"], *spec.shape)
             group.create_array(spec.name, shape=shape, dtype=spec.dtype, fill_value=0, **array_options(spec))
@@ -587,6 +585,17 @@ def _plan_chunks(header: dict[str, Any], plan: list[ScenePlan]) -> dict[str, dic
         data = buf.to_bytes()
         out.setdefault(name, {})[file] = [len(data), f"{chunk_digest(data):016x}"]
     return out
+
+
+def _metadata_problem(path: Path) -> str | None:
+    """'missing' or 'unreadable' for a zarr.json that is not there or not JSON, else None."""
+    try:
+        json.loads(path.read_bytes())
+    except FileNotFoundError:
+        return "missing"
+    except (OSError, ValueError):
+        return "unreadable"
+    return None
 
 
 def _file_problem(path: Path, size: int, digest: int | None) -> str | None:

@@ -10,6 +10,17 @@ from pathlib import Path
 
 from vbes.config import ConfigError, read_json
 
+#: The kind of a ``vbes evaluate`` folder (see :func:`vbes.files.claim_folder`).
+REPORT_KIND = "evaluation report"
+
+
+def is_report(path: Path) -> bool:
+    """Whether ``path`` is a report folder made before reports were marked: its rollouts, or
+    its table and summary (and not a data store)."""
+    if (path / "zarr.json").exists():
+        return False
+    return (path / "rollouts").is_dir() or ((path / "table.md").is_file() and (path / "summary.json").is_file())
+
 
 def _rigs(specs: list[str] | None) -> dict[str, dict] | None:
     """``NAME=JSON`` or ``NAME=FILE.json`` -> CameraRigConfig overrides per rig name."""
@@ -79,6 +90,9 @@ def print_summary(summary: dict, out: Path) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from vbes.files import claim_folder, mark_folder
+
+    out = claim_folder(Path(args.out), REPORT_KIND, overwrite=args.overwrite, recognise=is_report)
     from vbes.evaluation.online import EvalConfig
     from vbes.evaluation.run import evaluate
 
@@ -101,7 +115,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if rigs is not None:
         config.rigs = rigs
     config.baselines = _baselines(args.baseline)
-    out = Path(args.out)
     summary = evaluate(
         config,
         out,
@@ -115,6 +128,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         checkpoints=_checkpoints(args.checkpoint),
     )
+    mark_folder(out, REPORT_KIND)
     print_summary(summary, out)
     return 0
 
@@ -130,6 +144,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         backend=args.backend,
         ray_address=args.ray_address,
         progress=not args.no_progress,
+        overwrite=args.overwrite,
     )
     print_summary(summary, out)
     return 0
@@ -143,6 +158,7 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
+    from vbes.cli import OVERWRITE_HELP
     from vbes.evaluation.policies import DEFAULT_POLICIES, policy_names
 
     ev = sub.add_parser(
@@ -198,6 +214,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--samples", type=int, default=4, help="episodes to replay live as GIFs (default 4)")
     ev.add_argument("--threads", type=int, default=None, help="torch CPU threads for the selector")
     ev.add_argument("--out", default="runs/evaluate", help="report folder (default runs/evaluate)")
+    ev.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     _backend_args(ev)
     ev.set_defaults(func=_cmd_evaluate)
 
@@ -211,5 +228,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     rp.add_argument("--task", choices=["grasp", "push"], default="grasp", help="which task (default grasp)")
     rp.add_argument("--scale", choices=["tiny", "small", "paper"], default="tiny", help="preset scale (default tiny)")
     rp.add_argument("--out", default=None, help="run folder (default runs/reproduce/TASK-SCALE)")
+    rp.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     _backend_args(rp)
     rp.set_defaults(func=_cmd_reproduce)
