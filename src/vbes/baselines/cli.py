@@ -8,6 +8,16 @@ from pathlib import Path
 from typing import Any
 
 from vbes.config import from_dict, read_json, to_dict
+from vbes.files import mark_folder
+from vbes.selector.cli import claim_out, clear_out
+
+#: The kind of output ``vbes train imitation --out`` holds (:func:`vbes.files.mark_folder`).
+RUN_KIND = "imitation run"
+
+
+def _is_imitation_run(path: Path) -> bool:
+    """Whether a folder holds an imitation run (made before folders were marked, too)."""
+    return any((path / name).is_file() for name in ("state.pt", "policy.pt", "experts.json"))
 
 
 def _cmd_train_imitation(args: argparse.Namespace) -> int:
@@ -27,7 +37,12 @@ def _cmd_train_imitation(args: argparse.Namespace) -> int:
     }
     fields.update({k: v for k, v in flags.items() if v is not None})
     config = from_dict(ImitationConfig, fields, args.config or "imitation")
-    summary = train_imitation(config, args.out, progress=not args.no_progress)
+    out = claim_out(Path(args.out), RUN_KIND, args.overwrite, _is_imitation_run, [config.data, config.selector])
+    if args.overwrite:
+        clear_out(out)
+    out.mkdir(parents=True, exist_ok=True)
+    mark_folder(out, RUN_KIND)
+    summary = train_imitation(config, out, progress=not args.no_progress)
     from vbes.evaluation.report import cell
 
     print(
@@ -77,7 +92,14 @@ def add_train_imitation(train_sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=None, help="passes over the data after each iteration (default 20)")
     p.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
     p.add_argument("--config", default=None, help="JSON file of ImitationConfig fields (flags override it)")
-    p.add_argument("--out", default="runs/imitation", help="run folder (default: runs/imitation)")
+    p.add_argument(
+        "--out", default="runs/imitation", help="run folder: new, empty or an imitation run (default: runs/imitation)"
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace what --out holds (another run, other files) with a new run; never an input of this run",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_train_imitation)
     return p

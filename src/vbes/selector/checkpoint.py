@@ -1,5 +1,7 @@
 """Selector checkpoints: one file with the config, the behavior library, weights and (for
-resuming) the optimizer, written atomically; a checkpoint of another library is refused.
+resuming) the optimizer, written atomically; a checkpoint of another library is refused: by
+its behavior names, and where both sides know it by the library's digest (its behaviors'
+parameters and model files), so a library of the same names with other parameters is too.
 
 ``model`` holds the weights to use: the moving average where training kept one (``ema_decay``),
 whose ``checkpoint.pt`` also carries ``raw_model`` and ``ema_updates`` to resume from."""
@@ -22,13 +24,21 @@ FORMAT = "vbes-selector"
 VERSION = 1
 
 
-def save_checkpoint(path: Path, config: TrainConfig, net: SelectorNet, library: str, **extra: Any) -> None:
-    """Write config, library (name and behavior names), weights and ``extra`` (step, optimizer...)."""
+def save_checkpoint(
+    path: Path,
+    config: TrainConfig,
+    net: SelectorNet,
+    library: str,
+    digest: dict[str, Any] | None = None,
+    **extra: Any,
+) -> None:
+    """Write config, library (name, behavior names and, where known, its
+    :func:`~vbes.behaviors.base.library_digest`), weights and ``extra`` (step, optimizer...)."""
     payload = {
         "format": FORMAT,
         "version": VERSION,
         "config": to_dict(config),
-        "library": {"name": library, "behaviors": list(net.behaviors)},
+        "library": {"name": library, "behaviors": list(net.behaviors), "digest": digest},
         "model": net.state_dict(),
         "behavior_prior": net.behavior_prior,
         **extra,
@@ -58,10 +68,24 @@ def checkpoint_config(payload: dict[str, Any], path: Path) -> TrainConfig:
     return from_dict(TrainConfig, payload["config"], f"{path}:config")
 
 
-def check_library(payload: dict[str, Any], behaviors: list[str], library: str, path: Path) -> None:
-    """ConfigError unless the checkpoint's behaviors are exactly ``behaviors`` (in order)."""
+def check_library(
+    payload: dict[str, Any], behaviors: list[str], library: str, path: Path, digest: dict[str, Any] | None = None
+) -> None:
+    """ConfigError unless the checkpoint's behaviors are exactly ``behaviors`` (in order) and,
+    where both the checkpoint (older ones lack it) and the caller know the library's digest,
+    the behaviors have the same parameters and model files (the message names the first that
+    differs)."""
     have = payload["library"]
     if list(have["behaviors"]) == list(behaviors):
+        from vbes.behaviors.base import digest_difference
+
+        recorded = have.get("digest")
+        diff = digest_difference(recorded, digest) if recorded and digest else None
+        if diff:
+            raise ConfigError(
+                f"{path}: checkpoint of library {have['name']!r}, not of this {library!r} "
+                f"(the same {len(behaviors)} behavior names): {diff}"
+            )
         return
     missing = [b for b in behaviors if b not in have["behaviors"]]
     extra = [b for b in have["behaviors"] if b not in behaviors]
@@ -77,14 +101,19 @@ def check_library(payload: dict[str, Any], behaviors: list[str], library: str, p
 
 
 def load_net(
-    path: Path, behaviors: list[str] | None = None, library: str | None = None, **overrides: Any
+    path: Path,
+    behaviors: list[str] | None = None,
+    library: str | None = None,
+    digest: dict[str, Any] | None = None,
+    **overrides: Any,
 ) -> tuple[SelectorNet, TrainConfig, dict]:
-    """The network of a checkpoint (eval mode), its config and the payload; with ``behaviors``,
-    refuses a checkpoint of another library; ``overrides`` (e.g. ``choice_margin``,
-    ``input_views``) replace the config's fields where not None, checked like the config."""
+    """The network of a checkpoint (eval mode), its config and the payload; with ``behaviors``
+    (and ``digest``), refuses a checkpoint of another library; ``overrides`` (e.g.
+    ``choice_margin``, ``input_views``) replace the config's fields where not None, checked
+    like the config."""
     payload = load_checkpoint(path)
     if behaviors is not None:
-        check_library(payload, behaviors, library or "?", Path(path))
+        check_library(payload, behaviors, library or "?", Path(path), digest)
     config = checkpoint_config(payload, Path(path))
     given = {k: v for k, v in overrides.items() if v is not None}
     if given:

@@ -61,17 +61,50 @@ def _train_config(args: argparse.Namespace):
     return config
 
 
+def claim_out(out: Path, kind: str, overwrite: bool, recognise: Any, inputs: list[str | None]) -> Path:
+    """``--out`` checked before a run starts (:func:`vbes.files.claim_folder`): never a folder of
+    other content unless ``overwrite``, and then never one holding the working folder or one of
+    the run's ``inputs`` (paths, several comma-separated in one string)."""
+    from vbes.files import claim_folder
+
+    out = claim_folder(Path(out), kind, overwrite=overwrite, recognise=recognise)
+    here = out.resolve()
+    names = [n for spec in inputs for n in (spec or "").split(",") if n and not n.startswith("sim:")]
+    for name in [*names, "."] if overwrite else []:
+        used = Path(name).resolve()
+        if used == here or here in used.parents:
+            what = "the working folder" if name == "." else f"the input {name}"
+            raise ConfigError(f"--out {out}: holds {what}; --overwrite would delete it")
+    return out
+
+
+def clear_out(out: Path) -> None:
+    """Remove what ``--out`` holds (``--overwrite``, once the claim and the inputs passed)."""
+    import shutil
+
+    if out.is_symlink() or out.is_file():
+        out.unlink()
+    elif out.is_dir():
+        shutil.rmtree(out)
+
+
 def _cmd_train_selector(args: argparse.Namespace) -> int:
     from vbes.selector.data import open_data
-    from vbes.selector.train import train_selector
+    from vbes.selector.train import RUN_KIND, is_selector_run, train_selector
 
     _threads(args)
     config = _train_config(args)
+    inputs = [args.data, args.val_data, args.init]
+    out = claim_out(Path(args.out), RUN_KIND, args.overwrite, is_selector_run, inputs)
     data = open_data(
         args.data, config.views_per_scene, config.val_fraction, config.seed, not args.no_progress, args.val_data
     )
     init = Path(args.init) if args.init else None
-    summary = train_selector(config, data, Path(args.out), init=init, progress=not args.no_progress)
+    if args.overwrite:
+        clear_out(out)
+    summary = train_selector(
+        config, data, out, init=init, progress=not args.no_progress, allow_config_change=args.allow_config_change
+    )
     best = summary["best"] or {}
     metrics = best.get("metrics", {})
     print(
@@ -121,6 +154,11 @@ def _cmd_selector_predict(args: argparse.Namespace) -> int:
     _threads(args)
     items, data = _scene_items(args, 1, args.num_views)
     library = data.behaviors if data is not None else args.library
+    if data is not None:
+        from vbes.selector.checkpoint import check_library, load_checkpoint
+
+        path = Path(args.checkpoint)
+        check_library(load_checkpoint(path), data.behaviors, data.library, path, data.digest)
     selector = Selector.load(args.checkpoint, library, device=args.device)
     item = {k: v[: args.num_views] if k in VIEW_KEYS else v for k, v in items[0].items()}
     box = None
@@ -183,7 +221,7 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     path = Path(args.checkpoint)
     net, config, payload = load_net(path, choice_margin=args.choice_margin, input_views=args.input_views)
     data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False)
-    check_library(payload, data.behaviors, data.library, path)
+    check_library(payload, data.behaviors, data.library, path, data.digest)
     source = {"val": data.val, "train": data.train, "all": Concat([data.train, data.val])}[args.split]
     metrics = validate(net, source, config, args.scenes)
     n = metrics.get("selection_scenes") or 0
@@ -218,8 +256,8 @@ def _cmd_selector_pictures(args: argparse.Namespace) -> int:
     _threads(args)
     path = Path(args.checkpoint)
     items, data = _scene_items(args, args.scenes, checkpoint_config(load_checkpoint(path), path).views_per_scene)
-    names, library = (data.behaviors, data.library) if data is not None else (None, None)
-    net, config, _ = load_net(path, names, library)
+    names, library, digest = (data.behaviors, data.library, data.digest) if data is not None else (None, None, None)
+    net, config, _ = load_net(path, names, library, digest)
     if not net.has_3d:
         raise ConfigError(f"{path}: a 2D-feature selector has no 3D grid, occupancy or view to picture")
     for path in write_pictures(net, config, items, Path(args.out)):
@@ -267,7 +305,23 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         help="a second scene store to validate on (e.g. the test split collected with --all-behaviors); "
         "default: --data's test scenes, else a held-out share of its objects",
     )
-    tr.add_argument("--out", default="runs/selector", help="run folder (default: runs/selector)")
+    tr.add_argument(
+        "--out",
+        default="runs/selector",
+        help="run folder: new, empty or a selector run to resume (default: runs/selector)",
+    )
+    tr.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace what --out holds (another run, other files) with a new run; never an input of this run",
+    )
+    tr.add_argument(
+        "--allow-config-change",
+        action="store_true",
+        help="resume --out's run with a config that differs from its checkpoint's (recorded in the "
+        "checkpoint and summary.json); without it only steps (constant lr), the time limit, the device "
+        "and the log and checkpoint intervals may change; the model and mode never do",
+    )
     tr.add_argument(
         "--mode",
         choices=["joint", "pretrain", "keys"],

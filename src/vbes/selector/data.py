@@ -47,6 +47,24 @@ class DataSplits:
     """Name of the library spec the labels were collected with."""
     spec: LibrarySpec | None = None
     """That library spec itself, where known (mirroring scenes needs its behaviors' mirror images)."""
+    digest: dict[str, Any] | None = None
+    """The library's identity by content (:func:`vbes.behaviors.base.library_digest`): the stores'
+    own where they carry one, else computed from ``spec`` (None where neither can be had)."""
+
+    def __post_init__(self) -> None:
+        if self.digest is None and self.spec is not None:
+            self.digest = spec_digest(self.spec)
+
+
+def spec_digest(spec: LibrarySpec) -> dict[str, Any] | None:
+    """``library_digest(spec)``, or None where it cannot be computed here (a model file of a
+    behavior missing on this machine): checks then fall back to the behavior names."""
+    from vbes.behaviors.base import library_digest
+
+    try:
+        return library_digest(spec, f"library {spec.name!r}")
+    except ConfigError:
+        return None
 
 
 @dataclass
@@ -346,6 +364,12 @@ def _stores(spec: str, flag: str, like: Any = None) -> list[Any]:
                 f"{flag} {path}: library {store.library.name!r} ({len(store.behaviors)} behaviors) differs from "
                 f"{first.path}'s {first.library.name!r} ({len(first.behaviors)} behaviors)"
             )
+        diff = library_difference(h, ref)
+        if diff:
+            raise ConfigError(
+                f"{flag} {path}: library {store.library.name!r} differs from {first.path}'s "
+                f"{first.library.name!r}: {diff}"
+            )
         if (h["height"], h["width"]) != (ref["height"], ref["width"]):
             raise ConfigError(
                 f"{flag} {path}: views of {h['width']} x {h['height']}, expected {ref['width']} x {ref['height']} "
@@ -358,6 +382,43 @@ def _stores(spec: str, flag: str, like: Any = None) -> list[Any]:
     return stores
 
 
+def library_difference(have: dict[str, Any], want: dict[str, Any]) -> str | None:
+    """How the libraries of two store headers differ (None: the same): by their
+    ``library_digest`` where both carry one, else behavior by behavior from their library
+    specs (the first behavior, by name, of another kind or other parameters)."""
+    from vbes.behaviors.base import digest_difference
+
+    if have.get("library_digest") and want.get("library_digest"):
+        return digest_difference(have["library_digest"], want["library_digest"])
+    mine, theirs = have.get("library") or {}, want.get("library") or {}
+    others = {b.get("name"): b for b in theirs.get("behaviors", [])}
+    for b in mine.get("behaviors", []):
+        other = others.get(b.get("name"))
+        if other is None:
+            continue
+        if b.get("kind") != other.get("kind"):
+            return f"behavior {b.get('name')!r} is of kind {b.get('kind')!r}, not {other.get('kind')!r}"
+        if _params(b) != _params(other):
+            return f"behavior {b.get('name')!r} has other parameters"
+    if mine.get("task") != theirs.get("task"):
+        return f"task {mine.get('task')!r}, not {theirs.get('task')!r}"
+    return None
+
+
+def _params(behavior: dict[str, Any]) -> Any:
+    """A behavior's parameters with its kind's defaults filled in (as given where the kind is unknown here)."""
+    from vbes.behaviors.base import kinds
+    from vbes.config import from_dict, to_dict
+
+    params, cls = behavior.get("params") or {}, kinds().get(str(behavior.get("kind")))
+    if cls is None:
+        return params
+    try:
+        return to_dict(from_dict(cls.Params, params, "params"))
+    except ConfigError:
+        return params
+
+
 def _datasets(stores: list[Any], split: str | None, views: int, seed: int) -> SceneSource:
     from vbes.data import SceneDataset
 
@@ -366,7 +427,8 @@ def _datasets(stores: list[Any], split: str | None, views: int, seed: int) -> Sc
 
 
 def _splits(train: SceneSource, val: SceneSource, first: Any) -> DataSplits:
-    return DataSplits(train, val, list(first.behaviors), first.library.name, first.library)
+    digest = first.header.get("library_digest")
+    return DataSplits(train, val, list(first.behaviors), first.library.name, first.library, digest)
 
 
 def mirror_item(item: dict[str, Any], y0: float, perm: Sequence[int]) -> dict[str, Any]:

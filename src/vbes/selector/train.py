@@ -11,6 +11,14 @@ equal-weight mean of the weights at every validation since (stochastic weight av
 best.pt is the latest mean. Both use ``torch.optim.swa_utils``; ``checkpoint.pt`` then also keeps
 the raw training weights to resume from. The learning rate follows ``lr_schedule``, a
 function of the step alone, so resuming needs no scheduler state.
+
+A resumed run must ask for the checkpoint's config, but for the fields of
+:data:`FREE_ON_RESUME` (when it stops and how it reports, never what a step computes);
+any other difference is refused naming every differing field, unless
+``allow_config_change``: the run then continues with the new config and records the change
+(``config_changes`` in the checkpoints and summary.json, a TensorBoard text and a printed line).
+The model and the mode are never changed on resume (the weights and the optimizer would not
+fit); the library must be the checkpoint's, by names and by digest where both know it.
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from vbes.behaviors.base import mirror_permutation, turn_sources
 from vbes.config import ConfigError, to_dict
-from vbes.files import atomic_write_bytes
+from vbes.files import atomic_write_bytes, claim_folder, mark_folder
 from vbes.selector.checkpoint import (
     check_library,
     checkpoint_config,
@@ -50,6 +58,44 @@ from vbes.selector.data import (
 )
 from vbes.selector.model import SelectorNet, losses
 from vbes.selector.validate import headline, validate
+
+#: The kind of output a training run's folder holds (:func:`vbes.files.mark_folder`).
+RUN_KIND = "selector run"
+
+#: TrainConfig fields a resumed run may change without ``allow_config_change``: the step to
+#: stop at (to extend a run; not under the cosine schedule, whose learning rates follow it),
+#: the time limit, the device and how often it logs and checkpoints. Everything else changes
+#: what the steps compute or what validation measures (data split, views, losses, averaging,
+#: validation cadence and scenes, best.pt's figure).
+FREE_ON_RESUME = ("steps", "time_limit_min", "device", "log_every", "checkpoint_every")
+
+
+def is_selector_run(path: Path) -> bool:
+    """Whether a folder holds a selector run (made before folders were marked, too)."""
+    return (Path(path) / "checkpoint.pt").is_file() or (Path(path) / "best.pt").is_file()
+
+
+def config_differences(old: TrainConfig, new: TrainConfig) -> dict[str, list[Any]]:
+    """Every field (dotted) where two configs differ, with its ``[old, new]`` values."""
+    found: dict[str, list[Any]] = {}
+
+    def walk(a: Any, b: Any, where: str) -> None:
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in dict.fromkeys([*a, *b]):
+                walk(a.get(k), b.get(k), f"{where}.{k}" if where else str(k))
+        elif a != b:
+            found[where] = [a, b]
+
+    walk(to_dict(old), to_dict(new), "")
+    return found
+
+
+def refused_changes(old: TrainConfig, new: TrainConfig) -> dict[str, list[Any]]:
+    """The differences a resume needs ``allow_config_change`` for (see :data:`FREE_ON_RESUME`)."""
+    cosine = "cosine" in (old.lr_schedule, new.lr_schedule)
+    return {
+        k: v for k, v in config_differences(old, new).items() if k not in FREE_ON_RESUME or (k == "steps" and cosine)
+    }
 
 
 def _check_data(config: TrainConfig, data: DataSplits) -> None:
@@ -120,19 +166,29 @@ def _write_json(path: Path, value: Any) -> None:
 class _Run:
     """The state of one training run and what it does at each step."""
 
-    def __init__(self, config: TrainConfig, data: DataSplits, out: Path, init: Path | None):
+    def __init__(
+        self, config: TrainConfig, data: DataSplits, out: Path, init: Path | None, allow_config_change: bool = False
+    ):
         self.config, self.data, self.out = config, data, out
         self.ckpt_path = out / "checkpoint.pt"
         self.device = config.torch_device()
         torch.manual_seed(config.seed)
         self.net = SelectorNet(config.model, data.behaviors)
         self.step, self.elapsed, self.best, self.history = 0, 0.0, None, []
+        self.config_changes: list[dict[str, Any]] = []
+        self.changed: dict[str, list[Any]] = {}
         resume = load_checkpoint(self.ckpt_path) if self.ckpt_path.exists() else None
         if resume is not None:
-            self._check_resume(resume)
+            self._check_resume(resume, allow_config_change)
             self.net.load_state_dict(resume.get("raw_model", resume["model"]))
             self.step, self.elapsed = resume["step"], resume["elapsed_s"]
             self.best, self.history = resume["best"], resume["history"]
+            self.config_changes = list(resume.get("config_changes") or [])
+            if self.changed:
+                self.config_changes.append({"step": self.step, "changed": self.changed})
+            print(f"resumed from step {self.step} of {config.steps} ({self.ckpt_path})")
+            if self.changed:
+                print(f"config changed at step {self.step}: {_describe(self.changed, 'before', 'now')}")
         elif init is not None:
             added = init_from(self.net, init)
             if added:
@@ -166,14 +222,23 @@ class _Run:
         """The weights validation sees and best.pt keeps: the average once it has begun."""
         return self.net if self.averaged == 0 else self.average.module  # type: ignore[union-attr, return-value]
 
-    def _check_resume(self, resume: dict[str, Any]) -> None:
-        check_library(resume, self.data.behaviors, self.data.library, self.ckpt_path)
+    def _check_resume(self, resume: dict[str, Any], allow_config_change: bool) -> None:
+        """Refuse a checkpoint of another library, mode or model, and (unless allowed) of a
+        config that differs beyond :data:`FREE_ON_RESUME`; sets ``changed`` to every difference."""
+        check_library(resume, self.data.behaviors, self.data.library, self.ckpt_path, self.data.digest)
         old = checkpoint_config(resume, self.ckpt_path)
         if old.mode != self.config.mode:
             raise ConfigError(f"{self.ckpt_path}: written in mode {old.mode!r}; use another --out (or --init)")
         if to_dict(old.model) != to_dict(self.config.model):
             diff = first_difference(old.model, self.config.model)
             raise ConfigError(f"{self.ckpt_path}: written by another config ({diff}); use another --out")
+        refused = refused_changes(old, self.config)
+        if refused and not allow_config_change:
+            raise ConfigError(
+                f"{self.ckpt_path}: resumed with another config: {_describe(refused, 'in the checkpoint', 'asked')}; "
+                "pass --allow-config-change to continue with it, or use another --out"
+            )
+        self.changed = config_differences(old, self.config)
 
     def train_step(self) -> dict[str, float]:
         """One optimizer step on the batch of this step (drawn by a generator seeded by the step)."""
@@ -223,7 +288,14 @@ class _Run:
         if self.best is None or swa or score > self.best["score"]:
             self.best = {"score": score, "step": self.step, "metrics": metrics}
             save_checkpoint(
-                self.out / "best.pt", config, self.served, self.data.library, step=self.step, metrics=metrics
+                self.out / "best.pt",
+                config,
+                self.served,
+                self.data.library,
+                self.data.digest,
+                step=self.step,
+                metrics=metrics,
+                config_changes=self.config_changes,
             )
         _write_json(self.out / "history.json", self.history)
         return metrics
@@ -235,28 +307,47 @@ class _Run:
             self.config,
             self.served,
             self.data.library,
+            self.data.digest,
             **raw,
             optimizer=self.optimizer.state_dict(),
             step=self.step,
             elapsed_s=self.elapsed,
             best=self.best,
             history=self.history,
+            config_changes=self.config_changes,
         )
 
 
+def _describe(changes: dict[str, list[Any]], old: str, new: str) -> str:
+    """``field: x OLD, y NEW; ...`` for every change."""
+    return "; ".join(f"{k}: {a!r} {old}, {b!r} {new}" for k, (a, b) in changes.items())
+
+
 def train_selector(
-    config: TrainConfig, data: DataSplits, out: Path, init: Path | None = None, progress: bool = True
+    config: TrainConfig,
+    data: DataSplits,
+    out: Path,
+    init: Path | None = None,
+    progress: bool = True,
+    allow_config_change: bool = False,
 ) -> dict[str, Any]:
-    """Train (or resume) into ``out``; returns the summary written to ``out/summary.json``."""
+    """Train (or resume) into ``out``; returns the summary written to ``out/summary.json``.
+    ``out`` must be new, empty or a selector run (a ConfigError otherwise: never writes into
+    a data store); ``allow_config_change``: resume with a config that differs from the
+    checkpoint's beyond :data:`FREE_ON_RESUME`, recording the change."""
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
     config.validate()
     _check_data(config, data)
-    out = Path(out)
-    run = _Run(config, data, out, init)
+    out = claim_folder(Path(out), RUN_KIND, recognise=is_selector_run)
+    run = _Run(config, data, out, init, allow_config_change)
+    out.mkdir(parents=True, exist_ok=True)
+    mark_folder(out, RUN_KIND)
     start = run.step
     writer = SummaryWriter(log_dir=str(out / "tb"), purge_step=start)
+    if run.changed:
+        writer.add_text("config_change", _describe(run.changed, "before", "now"), start)
     bar = tqdm(total=config.steps, initial=start, desc=f"train selector ({config.preset})", disable=not progress)
     limit_s = None if config.time_limit_min is None else 60.0 * config.time_limit_min
     running: dict[str, list[float]] = {}
@@ -309,6 +400,7 @@ def train_selector(
         "samples_per_s": round(config.batch_size * trained / max(train_s, 1e-9), 2) if trained else None,
         "best": run.best,
         "last": run.history[-1] if run.history else None,
+        "config_changes": run.config_changes,
     }
     _write_json(out / "summary.json", summary)
     _write_json(out / "config.json", to_dict(config))

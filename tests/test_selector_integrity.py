@@ -1,0 +1,195 @@
+"""Data integrity of the selector: stores and checkpoints of a library are known by content (a
+behavior with other parameters is another library), resumed runs keep their config unless
+asked, and --out never writes into a data store or other files.
+
+Two tiny push stores (2 scripted pushers, 2 scenes, a 4-camera 64 x 64 rig) whose libraries
+have the same name and behavior names and differ in one pusher's margin."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from vbes.behaviors.base import BehaviorSpec, LibrarySpec
+from vbes.behaviors.evaluate import library_spec
+from vbes.cli import main
+from vbes.config import ConfigError
+from vbes.data import CollectConfig, SceneDataset
+from vbes.data.collect import collect
+from vbes.files import output_kind
+from vbes.selector.checkpoint import load_checkpoint
+from vbes.selector.config import preset
+from vbes.selector.data import library_difference, open_data
+from vbes.selector.train import refused_changes
+
+torch.set_num_threads(1)
+
+RIG = {"cameras": {"azimuths_deg": [0, 90, 180, 270], "elevations_deg": [40], "width": 64, "height": 64}}
+CHANGED = "pusher-h15-m40"
+
+
+@pytest.fixture(scope="module")
+def stores(tmp_path_factory) -> dict[str, Path]:
+    """Store ``a`` of push-2 and ``b`` of push-2 with CHANGED's margin 0.04 -> 0.05."""
+    d = tmp_path_factory.mktemp("integrity")
+    first = library_spec("push-scripted").behaviors[:2]
+    assert first[1].name == CHANGED
+    other = [first[0], BehaviorSpec(CHANGED, first[1].kind, {**first[1].params, "margin": 0.05})]
+    LibrarySpec("push-2", "push", first).save(d / "a.json")
+    LibrarySpec("push-2", "push", other).save(d / "b.json")
+    out = {}
+    for name in ("a", "b"):
+        config = CollectConfig(
+            catalogue="push-tiny",
+            library=str(d / f"{name}.json"),
+            split="all",
+            behaviors_per_scene=None,
+            max_configurations=1,
+            env=RIG,
+        )
+        collect(config, d / name, workers=1, progress=False)
+        out[name] = d / name
+    return out
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def train(data: Path, out: Path, *flags: str) -> int:
+    argv = ["train", "selector", "--data", str(data), "--preset", "tiny", "--out", str(out), "--no-progress"]
+    return main([*argv, "--steps", "2", "--threads", "1", *flags])
+
+
+def error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("vbes: error: ") and "\n" not in err, err
+    return err
+
+
+def test_stores_of_libraries_differing_in_one_behaviors_parameters_do_not_mix(stores, tmp_path, capsys):
+    a, b = stores["a"], stores["b"]
+    assert SceneDataset(a, views=None).behaviors == SceneDataset(b, views=None).behaviors
+    assert train(f"{a},{b}", tmp_path / "run") == 2
+    err = error_line(capsys)
+    assert f"{b}: library 'push-2' differs" in err and repr(CHANGED) in err and "other parameters" in err
+    assert not (tmp_path / "run").exists()
+    with pytest.raises(ConfigError, match=rf"^--val-data .*b: library 'push-2' differs .*'{CHANGED}'"):
+        open_data(str(a), views=2, val_spec=str(b))
+    # stores from before library digests: their library specs, behavior by behavior
+    ha, hb = (dict(SceneDataset(p, views=None).header) for p in (a, b))
+    for h in (ha, hb):
+        del h["library_digest"]
+    assert CHANGED in library_difference(ha, hb) and "other parameters" in library_difference(ha, hb)
+    assert library_difference(ha, dict(ha)) is None
+    assert library_difference(ha, SceneDataset(a, views=None).header) is None  # one without a digest
+    kind = json.loads(json.dumps(hb))
+    kind["library"]["behaviors"][0]["kind"] = "grasp"
+    assert "of kind 'grasp'" in library_difference(kind, ha)
+
+
+def test_validate_and_resume_refuse_a_checkpoint_of_another_library(stores, tmp_path, capsys):
+    a, b = stores["a"], stores["b"]
+    run = tmp_path / "run"
+    assert train(a, run) == 0
+    capsys.readouterr()
+    ckpt = run / "best.pt"
+    assert load_checkpoint(ckpt)["library"]["digest"] == SceneDataset(a, views=None).header["library_digest"]
+    assert main(["selector", "validate", str(ckpt), "--data", str(a), "--split", "all"]) == 0
+    capsys.readouterr()
+    assert main(["selector", "validate", str(ckpt), "--data", str(b), "--split", "all"]) == 2
+    err = error_line(capsys)
+    assert "best.pt: checkpoint of library 'push-2'" in err and repr(CHANGED) in err
+    assert train(b, run, "--steps", "4") == 2
+    err = error_line(capsys)
+    assert "checkpoint.pt: checkpoint of library" in err and repr(CHANGED) in err
+    assert load_checkpoint(run / "checkpoint.pt")["step"] == 2
+    # a checkpoint from before digests: behavior names only, as before
+    for old in (None, "no key"):
+        payload = load_checkpoint(ckpt)
+        if old is None:
+            payload["library"]["digest"] = None
+        else:
+            del payload["library"]["digest"]
+        torch.save(payload, tmp_path / "old.pt")
+        assert main(["selector", "validate", str(tmp_path / "old.pt"), "--data", str(b), "--split", "all"]) == 0
+        capsys.readouterr()
+
+
+def test_a_resume_with_another_config_is_refused_unless_allowed_and_then_recorded(stores, tmp_path, capsys):
+    a, run = stores["a"], tmp_path / "run"
+    assert train(a, run) == 0
+    assert "resumed" not in capsys.readouterr().out
+    assert output_kind(run) == "selector run"
+    assert train(a, run, "--steps", "4", "--batch-size", "3", "--seed", "1") == 2
+    err = error_line(capsys)
+    assert "checkpoint.pt: resumed with another config: batch_size: 2 in the checkpoint, 3 asked; " in err
+    assert "seed: 0 in the checkpoint, 1 asked" in err and "steps" not in err and "--allow-config-change" in err
+    assert load_checkpoint(run / "checkpoint.pt")["step"] == 2
+    # the model and the mode never change, even when asked
+    assert train(a, run, "--features", "crops2d", "--allow-config-change") == 2
+    assert "model.features" in error_line(capsys)
+    assert train(a, run, "--steps", "4", "--batch-size", "3", "--seed", "1", "--allow-config-change") == 0
+    printed = capsys.readouterr().out
+    assert f"resumed from step 2 of 4 ({run / 'checkpoint.pt'})" in printed
+    assert "config changed at step 2: batch_size: 2 before, 3 now; steps: 2 before, 4 now; seed: 0" in printed
+    change = {"step": 2, "changed": {"batch_size": [2, 3], "steps": [2, 4], "seed": [0, 1]}}
+    payload = load_checkpoint(run / "checkpoint.pt")
+    assert payload["step"] == 4 and payload["config"]["batch_size"] == 3 and payload["config_changes"] == [change]
+    assert json.loads((run / "summary.json").read_text())["config_changes"] == [change]
+    # extending the run and a time limit need no flag, and are recorded too
+    assert train(a, run, "--steps", "5", "--batch-size", "3", "--seed", "1", "--time-limit", "9") == 0
+    assert "resumed from step 4 of 5" in capsys.readouterr().out
+    later = {"step": 4, "changed": {"steps": [4, 5], "time_limit_min": [None, 9.0]}}
+    assert load_checkpoint(run / "checkpoint.pt")["config_changes"] == [change, later]
+
+
+def test_which_fields_may_change_on_resume():
+    old = preset("tiny")
+    free = replace(old, steps=99, time_limit_min=5.0, device="cpu:0", log_every=3, checkpoint_every=7)
+    assert refused_changes(old, free) == {}
+    assert set(refused_changes(old, replace(old, val_every=3, val_scenes=2, lr=1e-4, batch_size=5))) == {
+        "val_every",
+        "val_scenes",
+        "lr",
+        "batch_size",
+    }
+    cosine = replace(old, lr_schedule="cosine")
+    assert refused_changes(cosine, replace(cosine, steps=99)) == {"steps": [old.steps, 99]}
+    deep = replace(old, loss=replace(old.loss, choice=0.5))
+    assert refused_changes(old, deep) == {"loss.choice": [0.0, 0.5]}
+
+
+def test_out_never_writes_into_a_data_store_or_other_files(stores, tmp_path, capsys):
+    a, b = stores["a"], stores["b"]
+    before = {p: snapshot(p) for p in (a, b)}
+    assert train(a, b) == 2
+    err = error_line(capsys)
+    assert (
+        f"--out {b}: holds" in err
+        and "holds vbes output of another kind (data store), not this command's output (selector run)" in err
+        and "--overwrite" in err
+    )
+    assert main(["train", "imitation", "--data", str(a), "--out", str(b), "--no-progress"]) == 2
+    err = error_line(capsys)
+    assert f"--out {b}: holds" in err and "imitation run" in err
+    # --overwrite never deletes an input of the run
+    assert train(a, a, "--overwrite") == 2
+    assert f"holds the input {a}" in error_line(capsys)
+    assert main(["train", "imitation", "--data", str(a), "--out", str(a), "--overwrite"]) == 2
+    assert f"holds the input {a}" in error_line(capsys)
+    assert {p: snapshot(p) for p in (a, b)} == before
+    # other files: refused, and replaced when asked
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    assert train(a, other) == 2
+    assert "holds files vbes did not write, not this command's output (selector run)" in error_line(capsys)
+    assert (other / "notes.txt").read_text() == "mine" and len(list(other.iterdir())) == 1
+    assert train(a, other, "--overwrite") == 0
+    assert not (other / "notes.txt").exists() and (other / "best.pt").is_file()
+    assert output_kind(other) == "selector run"
