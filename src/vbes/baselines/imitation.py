@@ -468,8 +468,7 @@ class Trainer:
         rng = np.random.default_rng([self.config.seed, scene, draw])
         ids = np.sort(rng.choice(self.n_views, size=self.config.views, replace=False))
         return {
-            k: self.store.read_views(f"scenes/{k}", scene, ids)
-            for k in ("rgb", "depth", "intrinsics", "world_T_cam")
+            k: self.store.read_views(f"scenes/{k}", scene, ids) for k in ("rgb", "depth", "intrinsics", "world_T_cam")
         }
 
     def context(self, scene: int, draw: int) -> Tensor:
