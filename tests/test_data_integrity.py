@@ -9,6 +9,7 @@ a 3-camera 64 x 64 rig.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -130,7 +131,7 @@ def _must_refuse(reader: str, name: str, scene: int | None, fault: str) -> bool:
 
 def test_every_fault_is_found_refused_and_repaired(clean, config, tmp_path, capsys):
     """For each chunk kind x fault: verify lists it, the readers refuse it, and one collection per
-    fault repairs every kind at once, byte for byte. The table is printed (``-s``) for the notes."""
+    fault repairs every kind at once, byte for byte. ``VBES_FAULT_TABLE=1`` prints the table."""
     reference = _files(clean)
     kinds = _kinds(clean)
     assert len(kinds) == 14 + 12 + 3  # 13 result arrays + digest, 11 plan arrays + commit record, metadata
@@ -164,6 +165,8 @@ def test_every_fault_is_found_refused_and_repaired(clean, config, tmp_path, caps
         assert not differ, (fault, differ)
         table += [(fault, name, scene, refused, "repaired") for name, scene, refused in cases]
     capsys.readouterr()
+    if not os.environ.get("VBES_FAULT_TABLE"):
+        return
     with capsys.disabled():
         print(f"\nfault-injection: {len(table)} cases, lost 0")
         for fault, name, scene, refused, outcome in table:
@@ -298,3 +301,13 @@ def test_stored_digests_match_the_chunk_bytes(clean):
             assert int(size) == len(data)
             assert int(h) == int.from_bytes(hashlib.blake2b(data, digest_size=8).digest(), "little")
     assert np.asarray(st.array(DIGEST)[:]).shape == (4, 13, 2)
+
+
+def test_bench_store_times_checked_against_unchecked_reads(clean):
+    from vbes.bench.store import bench_store, format_results
+
+    b = bench_store(str(clean), rounds=1)
+    assert b.scenes == 4 and [c.name for c in b.comparisons] == ["item (3 views)", "open"]
+    assert all(c.baseline > 0 and c.candidate > 0 for c in b.comparisons)
+    text = format_results(b)
+    assert "item (3 views)" in text and "MB/s" in text and text.count("x\n") == 2

@@ -17,11 +17,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from vbes.config import ConfigError
+from vbes.files import OVERWRITE_HELP
 
-OVERWRITE_HELP = (
-    "use --out even if it holds something else (a file, a data store, other files or another kind of "
-    "vbes output); files of the same names in it are replaced"
-)
 #: The kinds of output folders the commands of this module write (see vbes.files.claim_folder).
 SCENES_KIND = "scene check"
 OBJECTS_KIND = "object summaries folder"

@@ -39,6 +39,12 @@ def cache_dir() -> Path:
     return Path(os.environ.get("VBES_CACHE_DIR") or Path.home() / ".cache" / "vbes")
 
 
+#: The --help of every command's ``--overwrite`` that writes into an existing --out.
+OVERWRITE_HELP = (
+    "use --out even if it holds something else (a file, a data store, other files or another kind of "
+    "vbes output); files of the same names in it are replaced"
+)
+
 #: Marker file naming the kind of output a vbes command made in a folder.
 MARKER = ".vbes-output"
 

@@ -199,8 +199,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     sh.set_defaults(func=_cmd_data_show)
 
 
+def _cmd_bench_store(args: argparse.Namespace) -> int:
+    from vbes.bench.store import bench_store, format_results
+
+    print(format_results(bench_store(args.data, args.configurations, args.rounds)))
+    return 0
+
+
 def add_bench(bench_sub: argparse._SubParsersAction) -> None:
-    """Add ``collect`` to the ``vbes bench`` subcommands."""
+    """Add ``collect`` and ``store`` to the ``vbes bench`` subcommands."""
     b = bench_sub.add_parser(
         "collect",
         help="collection trials/s with 1 and 2 local workers and with Ray on 2 CPUs",
@@ -229,3 +236,17 @@ def add_bench(bench_sub: argparse._SubParsersAction) -> None:
     )
     b.add_argument("--no-ray", action="store_true", help="skip the Ray measurement")
     b.set_defaults(func=_cmd_bench_collect)
+
+    st = bench_sub.add_parser(
+        "store",
+        help="what the store's integrity checks cost readers, against unchecked zarr reads",
+        description="Time reading training items and opening a dataset with the integrity checks "
+        "(every chunk hashed against its digest) against the same zarr reads unchecked, interleaved "
+        "for several rounds in one run, and the full verify of the store.",
+    )
+    st.add_argument("--data", default=None, help="a store to read (default: collect a push-tiny one, 30 views)")
+    st.add_argument(
+        "--configurations", type=int, default=4, help="configurations per split of the collected store (default: 4)"
+    )
+    st.add_argument("--rounds", type=int, default=5, help="interleaved rounds; medians are kept (default: 5)")
+    st.set_defaults(func=_cmd_bench_store)

@@ -158,8 +158,8 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    from vbes.cli import OVERWRITE_HELP
     from vbes.evaluation.policies import DEFAULT_POLICIES, policy_names
+    from vbes.files import OVERWRITE_HELP
 
     ev = sub.add_parser(
         "evaluate",

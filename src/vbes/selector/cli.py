@@ -305,23 +305,7 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         help="a second scene store to validate on (e.g. the test split collected with --all-behaviors); "
         "default: --data's test scenes, else a held-out share of its objects",
     )
-    tr.add_argument(
-        "--out",
-        default="runs/selector",
-        help="run folder: new, empty or a selector run to resume (default: runs/selector)",
-    )
-    tr.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace what --out holds (another run, other files) with a new run; never an input of this run",
-    )
-    tr.add_argument(
-        "--allow-config-change",
-        action="store_true",
-        help="resume --out's run with a config that differs from its checkpoint's (recorded in the "
-        "checkpoint and summary.json); without it only steps (constant lr), the time limit, the device "
-        "and the log and checkpoint intervals may change; the model and mode never do",
-    )
+    _run_folder_options(tr)
     tr.add_argument(
         "--mode",
         choices=["joint", "pretrain", "keys"],
@@ -411,6 +395,27 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
     _threads_option(tr)
     tr.set_defaults(func=_cmd_train_selector)
     return tr
+
+
+def _run_folder_options(tr: argparse.ArgumentParser) -> None:
+    """--out and what may happen to what it holds (a new run, a resume, a replacement)."""
+    tr.add_argument(
+        "--out",
+        default="runs/selector",
+        help="run folder: new, empty or a selector run to resume (default: runs/selector)",
+    )
+    tr.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace what --out holds (another run, other files) with a new run; never an input of this run",
+    )
+    tr.add_argument(
+        "--allow-config-change",
+        action="store_true",
+        help="resume --out's run with a config that differs from its checkpoint's (recorded in the "
+        "checkpoint and summary.json); without it only steps (constant lr), the time limit, the device "
+        "and the log and checkpoint intervals may change; the model and mode never do",
+    )
 
 
 def _choice_margin_option(parser: argparse.ArgumentParser, default: str) -> None:
