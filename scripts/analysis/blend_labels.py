@@ -51,7 +51,7 @@ if __name__ == "__main__":
     def init(self, path, *a, **k) -> None:
         original(self, path, *a, **k)
         if Path(path).resolve() == target:
-            configuration = SceneStore.open(path).array("scenes/configuration")[:][self.scenes]
+            configuration = SceneStore.open(path).read("scenes/configuration", self.scenes)
             self.labels = blended(self.labels, self.label_mask, configuration, args.blend)
             print(f"labels of {len(self.scenes)} scenes of {path} blended, w {args.blend}")
 

@@ -17,7 +17,7 @@ from vbes.data.store import SceneStore
 def load(path: str, split: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Half extents [S,3], categories [S] and success [S,N] of the committed scenes."""
     data = SceneDataset(path, split)
-    half = SceneStore.open(path).array("scenes/box_half_extents")[:][data.scenes]
+    half = SceneStore.open(path).read("scenes/box_half_extents", data.scenes)
     return half, np.array(data.categories), data.labels.astype(np.float64)  # float64: the 1e-6 tie-break
 
 

@@ -28,8 +28,8 @@ def plates(path: str) -> dict[str, list[list[float]]]:
     data = SceneDataset(path)
     seed = data.header["catalogue"]["seed"]
     store = SceneStore.open(path)
-    scales = store.array("scenes/scale")[:][data.scenes]
-    halves = store.array("scenes/box_half_extents")[:][data.scenes]
+    scales = store.read("scenes/scale", data.scenes)
+    halves = store.read("scenes/box_half_extents", data.scenes)
     top = np.array([b.startswith("top") for b in data.behaviors])
     out: dict[str, list[list[float]]] = defaultdict(list)
     params_of: dict[str, dict[str, float]] = {}

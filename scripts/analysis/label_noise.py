@@ -30,13 +30,13 @@ def fresh_trials(one: str, repeated: str) -> tuple[SceneDataset, np.ndarray, np.
     if list(again.scenes) != list(data.scenes) or again.objects != data.objects:
         raise SystemExit(f"{repeated}: not the scenes of {one} (collect it with the same plan)")
     a, b = SceneStore.open(one), SceneStore.open(repeated)
-    seed_a, beh_a = a.array("trials/seed")[:], a.array("trials/behavior")[:]
-    seed_b, beh_b, won_b = (b.array(k)[:] for k in ("trials/seed", "trials/behavior", "trials/success"))
+    seed_a, beh_a = a.read("trials/seed", data.scenes), a.read("trials/behavior", data.scenes)
+    seed_b, beh_b, won_b = (b.read(k, data.scenes) for k in ("trials/seed", "trials/behavior", "trials/success"))
     wins = np.zeros((len(data), len(data.behaviors)))
     count = np.zeros_like(wins)
-    for i, s in enumerate(data.scenes):
-        used = {(int(j), int(k)) for j, k in zip(beh_a[s], seed_a[s], strict=True)}
-        for j, k, w in zip(beh_b[s], seed_b[s], won_b[s], strict=True):
+    for i in range(len(data.scenes)):
+        used = {(int(j), int(k)) for j, k in zip(beh_a[i], seed_a[i], strict=True)}
+        for j, k, w in zip(beh_b[i], seed_b[i], won_b[i], strict=True):
             if (int(j), int(k)) not in used:
                 wins[i, j] += w
                 count[i, j] += 1
@@ -50,7 +50,7 @@ def main() -> None:
     args = parser.parse_args()
     data, fresh, count = fresh_trials(args.one_trial, args.repeated)
     known = count > 0
-    configuration = SceneStore.open(args.one_trial).array("scenes/configuration")[:][data.scenes]
+    configuration = SceneStore.open(args.one_trial).read("scenes/configuration", data.scenes)
     own = data.labels
     others = others_mean(own, np.ones_like(own), configuration)
     agree = ((own > 0.5) == (fresh > 0.5))[known].mean()

@@ -22,8 +22,8 @@ def main() -> None:
     args = parser.parse_args()
     data = SceneDataset(args.store)
     store = SceneStore.open(args.store)
-    xy = store.array("scenes/xy")[:][data.scenes]
-    configuration = store.array("scenes/configuration")[:][data.scenes]
+    xy = store.read("scenes/xy", data.scenes)
+    configuration = store.read("scenes/configuration", data.scenes)
     if not (np.asarray(data.label_mask) > 0.5).all():
         raise SystemExit(f"{args.store}: not every behavior tried in every scene (collect with --all-behaviors)")
     y = np.asarray(data.labels, dtype=np.float64)

@@ -27,7 +27,7 @@ def ceilings(path: str, split: str | None) -> dict[str, float]:
     won = (data.labels > 0.5)[full]
     base = selection(won.astype(float), won, np.ones_like(won), data.behaviors)  # oracle, best single
     objects = np.asarray(data.objects)[full]
-    configurations = SceneStore.open(path).array("scenes/configuration")[:][data.scenes][full]
+    configurations = SceneStore.open(path).read("scenes/configuration", data.scenes)[full]
     hindsight = 0
     for o in np.unique(objects):
         mine = won[objects == o]
