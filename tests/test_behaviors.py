@@ -25,12 +25,12 @@ from vbes.behaviors import (
     run_episode,
     scripted_push_library_spec,
 )
-from vbes.behaviors.evaluate import EvalResult, heatmap_png
 from vbes.cli import main
 from vbes.config import ConfigError
 from vbes.evaluation import Rate, wilson_interval
 from vbes.sim import ENV_IDS
 from vbes.sim.scripted import pose_action
+from vbes.workflows.library_eval import EvalResult, heatmap_png
 
 
 @dataclass
@@ -304,7 +304,7 @@ def test_entry_point_kinds_are_loaded(monkeypatch):
 
 def test_grasp_mirror_images_pair_sides_and_yaws_and_other_kinds_have_none():
     from vbes.behaviors.base import mirror_permutation
-    from vbes.behaviors.evaluate import library_spec
+    from vbes.behaviors.library import library_spec
 
     spec = grasp_library_spec()
     names = [b.name for b in spec.behaviors]
@@ -323,7 +323,7 @@ def test_grasp_mirror_images_pair_sides_and_yaws_and_other_kinds_have_none():
 
 def test_grasp_turned_images_move_yaws_and_sides_and_none_come_from_the_robots_side():
     from vbes.behaviors.base import turn_sources
-    from vbes.behaviors.evaluate import library_spec
+    from vbes.behaviors.library import library_spec
 
     spec = grasp_library_spec()
     names = [b.name for b in spec.behaviors]
@@ -355,8 +355,8 @@ TURN_PAIR = ("top-y000-d10", "top-y090-d10")
 def test_a_mirrored_object_settles_as_the_mirror_image_and_the_check_counts_agreement(tmp_path, capsys):
     import trimesh
 
-    from vbes.behaviors.mirror import mirrored_rotation
     from vbes.objects.catalogue import procedural_object
+    from vbes.workflows.mirror_check import mirrored_rotation
 
     mug = procedural_object("mug", 1)  # a handle on one side: not its own mirror image
     image = mug.mirrored()

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 
 from vbes import cli
+from vbes.commands.evaluation import is_report
 from vbes.config import ConfigError
-from vbes.evaluation.cli import is_report
 from vbes.files import MARKER, claim_folder, output_kind
-from vbes.reproduce import is_reproduce_run
+from vbes.pipeline.reproduce import is_reproduce_run
 
 VBES = Path(sys.executable).with_name("vbes")
 
@@ -75,7 +75,7 @@ def fake_scenes(monkeypatch) -> list:
     """Stand in for the scenes run (no simulation); the calls it got."""
     calls: list = []
     demo = types.SimpleNamespace(run_demo=lambda out, seed, tasks: calls.append(out) or [])
-    monkeypatch.setitem(sys.modules, "vbes.demo", demo)
+    monkeypatch.setitem(sys.modules, "vbes.workflows.scene_check", demo)
     return calls
 
 

@@ -24,12 +24,12 @@ import torch
 import zarr
 
 from vbes.behaviors.base import LibrarySpec
-from vbes.behaviors.evaluate import library_spec
+from vbes.behaviors.library import library_spec
 from vbes.bench.collect import same_results
 from vbes.cli import main
+from vbes.commands.data import add_bench, add_commands
 from vbes.config import ConfigError
 from vbes.data import CollectConfig, SceneDataset, SceneStore, collate
-from vbes.data.cli import add_bench, add_commands
 from vbes.data.collect import collect
 from vbes.data.inspect import format_info, info, show
 from vbes.data.plan import resolve

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from vbes.behaviors.base import BehaviorSpec, LibrarySpec
-from vbes.behaviors.evaluate import library_spec
+from vbes.behaviors.library import library_spec
 from vbes.cli import main
 from vbes.config import ConfigError
 from vbes.data import CollectConfig, SceneDataset, SceneStore

@@ -19,7 +19,7 @@ import pytest
 import torch
 
 from vbes.behaviors.base import LibrarySpec
-from vbes.behaviors.evaluate import library_spec
+from vbes.behaviors.library import library_spec
 from vbes.cli import main
 from vbes.config import ConfigError
 from vbes.evaluation.online import Episode, EvalConfig, Replayer, load_rollouts, run_rollouts, table_center
@@ -33,9 +33,9 @@ from vbes.evaluation.policies import (
 )
 from vbes.evaluation.report import cell, policy_colors, targets, tick_label, write_report
 from vbes.evaluation.run import evaluate
-from vbes.evaluation.stats import wilson_interval
-from vbes.reproduce import Pipeline
+from vbes.pipeline.reproduce import Pipeline
 from vbes.sim import ENV_IDS
+from vbes.stats import wilson_interval
 
 torch.set_num_threads(1)
 
@@ -302,7 +302,7 @@ def test_pipeline_skips_a_stage_only_when_its_record_matches(tmp_path, capsys):
 def test_reproduce_names_its_run_folder_absolutely(tmp_path, monkeypatch):
     """Stage records hold paths under the run folder: `--out runs/x` and its absolute name
     must give the same records, so the pipeline sees the folder by its absolute path."""
-    import vbes.reproduce as reproduce_module
+    import vbes.pipeline.reproduce as reproduce_module
 
     seen: dict[str, Path] = {}
 
@@ -411,7 +411,7 @@ def test_baseline_behaviors_run_in_every_episode_outside_the_library(config, lib
 
 
 def test_the_training_table_lists_each_learned_row_with_its_cost(tmp_path):
-    from vbes.reproduce import training_table
+    from vbes.pipeline.reproduce import training_table
 
     def write(path, value):
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,7 @@ from vbes.baselines.imitation import (
     train_imitation,
 )
 from vbes.behaviors.base import LibrarySpec, make_behavior
-from vbes.behaviors.evaluate import library_spec
+from vbes.behaviors.library import library_spec
 from vbes.config import ConfigError
 from vbes.data.collect import collect
 from vbes.data.plan import CollectConfig

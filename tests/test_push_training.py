@@ -9,9 +9,9 @@ import gymnasium as gym
 import pytest
 
 from vbes.behaviors import BehaviorSpec, make_behavior, run_episode
-from vbes.behaviors.push_training import PushTrainConfig, subset_configurations, train_push
 from vbes.config import ConfigError
 from vbes.sim import ENV_IDS
+from vbes.workflows.push_training import PushTrainConfig, subset_configurations, train_push
 
 #: Small enough to train in seconds; learning starts after the first 50-step episodes end.
 TINY = {
@@ -86,7 +86,7 @@ def test_bad_checkpoints_and_subsets_fail_with_one_line(tmp_path):
 
 def test_push_library_plan_trains_generalist_and_disjoint_specialists(tmp_path):
     from vbes.behaviors import LibrarySpec, build_library
-    from vbes.behaviors.push_training import PushLibraryPlan, plan_runs, train_push_library
+    from vbes.workflows.push_training import PushLibraryPlan, plan_runs, train_push_library
 
     base = PushTrainConfig(**TINY, checkpoint_every=10**9, eval_every=10**9, eval_episodes=1, out=str(tmp_path))
     plan = PushLibraryPlan(
@@ -142,7 +142,7 @@ def test_demonstrations_are_successful_full_episodes_and_bc_pulls_the_actor_to_t
     from stable_baselines3 import HerReplayBuffer
 
     from vbes.behaviors.policies import DDPGBC
-    from vbes.behaviors.push_training import _demo_arrays, collect_demonstrations
+    from vbes.workflows.push_training import _demo_arrays, collect_demonstrations
 
     catalogue, confs = subset_configurations(PushTrainConfig(catalogue="push-tiny", categories=("can",)))
     demos = collect_demonstrations(catalogue, confs, episodes=2, seed=0)
@@ -165,7 +165,7 @@ def test_demonstrations_are_successful_full_episodes_and_bc_pulls_the_actor_to_t
     )
     from stable_baselines3.common.logger import configure
 
-    from vbes.behaviors.push_training import _add_demonstrations
+    from vbes.workflows.push_training import _add_demonstrations
 
     model.set_logger(configure(None, []))
     assert _add_demonstrations(model, demos, n_envs=1) == 100
@@ -190,8 +190,8 @@ def test_bc_with_sac_is_refused():
 
 
 def test_zoo_add_records_success_and_retrain_refuses_unknown_or_existing(tiny_run, tmp_path, monkeypatch):
-    from vbes.behaviors import zoo
-    from vbes.behaviors.evaluate import library_spec
+    from vbes.behaviors.library import library_spec
+    from vbes.workflows import zoo
 
     config, _ = tiny_run
     monkeypatch.setenv("VBES_ZOO_DIR", str(tmp_path / "zoo"))
@@ -214,7 +214,7 @@ def test_zoo_add_records_success_and_retrain_refuses_unknown_or_existing(tiny_ru
     env.close()
     # the same success read from a library evaluation in which the run is a column
     from vbes.behaviors.base import LibrarySpec
-    from vbes.behaviors.evaluate import evaluate_library, write_results
+    from vbes.workflows.library_eval import evaluate_library, write_results
 
     lib = LibrarySpec(
         "one", "push", [BehaviorSpec("tiny", "sb3-policy", {"checkpoint": f"{config.out}/tiny/policy.zip"})]
@@ -234,7 +234,7 @@ def test_zoo_add_records_success_and_retrain_refuses_unknown_or_existing(tiny_ru
 
 def test_library_evaluation_compares_each_specialist_with_the_generalist_on_its_subset(tmp_path):
     from vbes.behaviors import BehaviorSpec, LibrarySpec
-    from vbes.behaviors.evaluate import evaluate_library
+    from vbes.workflows.library_eval import evaluate_library
 
     runs = {}
     for name, cats in (("gen", ()), ("spec-can", ("can",))):
@@ -265,7 +265,7 @@ def test_specialists_around_a_given_generalist_focus_on_its_failures(tiny_run, t
     import torch
 
     from vbes.behaviors.policies import policy_class
-    from vbes.behaviors.push_training import PushLibraryPlan, plan_runs, train_push_library
+    from vbes.workflows.push_training import PushLibraryPlan, plan_runs, train_push_library
 
     config, _ = tiny_run
     given = Path(config.out) / "tiny"
@@ -307,7 +307,7 @@ def test_specialists_around_a_given_generalist_focus_on_its_failures(tiny_run, t
 
 
 def test_specialist_plan_inputs_fail_with_one_line(tmp_path):
-    from vbes.behaviors.push_training import PushLibraryPlan, plan_runs
+    from vbes.workflows.push_training import PushLibraryPlan, plan_runs
 
     bad = tmp_path / "bad.csv"
     bad.write_text("configuration,category\n0,can\n")

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import torch
 
+from vbes.commands.selector import _train_config, add_bench, add_commands
 from vbes.config import ConfigError
 from vbes.perception.detector import box_iou, refine_with_depth
 from vbes.selector.checkpoint import init_from, load_checkpoint, load_net, save_checkpoint
-from vbes.selector.cli import _train_config, add_bench, add_commands
 from vbes.selector.config import preset
 from vbes.selector.data import (
     Concat,
@@ -886,7 +886,7 @@ def test_the_2d_ablation_refuses_modes_that_need_a_3d_network():
 def test_the_reproduce_ablations_train_2d_and_frozen_pretrained_3d_features(scenes, tmp_path):
     """The baselines stage's runs: a 2D-feature selector, and keys learned on a 3D network that
     was pretrained without labels and stays exactly as pretrained."""
-    from vbes.reproduce import ablation_runs
+    from vbes.pipeline.reproduce import ablation_runs
 
     runs = ablation_runs(tiny(steps=4, val_every=2, checkpoint_every=2), tmp_path)
     assert [(r.config.mode, r.config.model.features, r.policy) for r in runs] == [

@@ -79,7 +79,7 @@ def _push_runs(path: Path) -> bool:
 def _reproduce_runs(path: Path) -> bool:
     """A ``vbes demo`` folder: a ``vbes reproduce`` run folder per task and scale."""
     from vbes.files import output_kind
-    from vbes.reproduce import RUN_KIND, is_reproduce_run
+    from vbes.pipeline.reproduce import RUN_KIND, is_reproduce_run
 
     entries = _visible(path)
     return bool(entries) and all(output_kind(p) == RUN_KIND or is_reproduce_run(p) for p in entries)
@@ -88,8 +88,8 @@ def _reproduce_runs(path: Path) -> bool:
 def _cmd_demo(args: argparse.Namespace) -> int:
     parent = _claim_out(args.out or "runs/reproduce", DEMO_KIND, args.overwrite, _reproduce_runs)
     _mark_out(parent, DEMO_KIND)
-    from vbes.evaluation.cli import print_summary
-    from vbes.reproduce import reproduce
+    from vbes.commands.evaluation import print_summary
+    from vbes.pipeline.reproduce import reproduce
 
     done = []
     for task in args.tasks:
@@ -106,7 +106,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_scenes(args: argparse.Namespace) -> int:
     _mark_out(_claim_out(args.out, SCENES_KIND, args.overwrite, _scene_check), SCENES_KIND)
-    from vbes.demo import run_demo
+    from vbes.workflows.scene_check import run_demo
 
     results = run_demo(Path(args.out), seed=args.seed, tasks=tuple(args.tasks))
     for r in results:
@@ -255,7 +255,8 @@ def _cmd_bench_objects(args: argparse.Namespace) -> int:
 
 
 def _cmd_library_evaluate(args: argparse.Namespace) -> int:
-    from vbes.behaviors.evaluate import evaluate_library, format_summary, library_spec, write_results
+    from vbes.behaviors.library import library_spec
+    from vbes.workflows.library_eval import evaluate_library, format_summary, write_results
 
     spec = library_spec(args.library)
     _claim_out(args.out, LIBRARY_EVALUATION_KIND, args.overwrite, _library_evaluations)
@@ -269,10 +270,10 @@ def _cmd_library_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_library_mirror_check(args: argparse.Namespace) -> int:
-    from vbes.behaviors.evaluate import library_spec
-    from vbes.behaviors.mirror import check_mirror
-    from vbes.evaluation.stats import Rate
+    from vbes.behaviors.library import library_spec
     from vbes.files import atomic_write_bytes
+    from vbes.stats import Rate
+    from vbes.workflows.mirror_check import check_mirror
 
     spec = library_spec(args.library)
     check = check_mirror(spec, args.catalogue, args.split, args.configurations, args.workers, args.turn)
@@ -303,7 +304,7 @@ def _library_run_options(parser: argparse.ArgumentParser, library_help: str) -> 
 
 def _cmd_library_show(args: argparse.Namespace) -> int:
     from vbes.behaviors.base import build_library, kinds
-    from vbes.behaviors.evaluate import LIBRARIES, library_spec
+    from vbes.behaviors.library import LIBRARIES, library_spec
 
     if args.library is None:
         print("libraries: " + ", ".join(LIBRARIES))
@@ -321,8 +322,8 @@ def _cmd_library_show(args: argparse.Namespace) -> int:
 def _cmd_library_train_push(args: argparse.Namespace) -> int:
     import json
 
-    from vbes.behaviors.push_training import PushTrainConfig, train_push
     from vbes.config import deep_merge, from_dict, read_json, to_dict
+    from vbes.workflows.push_training import PushTrainConfig, train_push
 
     base = to_dict(PushTrainConfig())
     if args.config:
@@ -342,8 +343,8 @@ def _cmd_library_train_push(args: argparse.Namespace) -> int:
 
 def _cmd_library_train_push_library(args: argparse.Namespace) -> int:
     _claim_out(args.out, PUSH_RUNS_KIND, args.overwrite, _push_runs)
-    from vbes.behaviors.push_training import PushLibraryPlan, PushTrainConfig, train_push_library
     from vbes.config import read_json
+    from vbes.workflows.push_training import PushLibraryPlan, PushTrainConfig, train_push_library
 
     base = PushTrainConfig(
         out=args.out,
@@ -453,23 +454,23 @@ def build_parser() -> argparse.ArgumentParser:
     bpt.add_argument("--catalogue", default="push-small", help="object catalogue (default: push-small)")
     bpt.set_defaults(func=_cmd_bench_push_training)
 
-    from vbes.data.cli import add_bench as add_data_bench
-    from vbes.data.cli import add_commands as add_data_commands
+    from vbes.commands.data import add_bench as add_data_bench
+    from vbes.commands.data import add_commands as add_data_commands
 
     add_data_bench(bench_sub)
     add_data_commands(sub)
 
-    from vbes.selector.cli import add_bench as add_selector_bench
-    from vbes.selector.cli import add_commands as add_selector_commands
+    from vbes.commands.selector import add_bench as add_selector_bench
+    from vbes.commands.selector import add_commands as add_selector_commands
 
     add_selector_bench(bench_sub)
     train_sub = add_selector_commands(sub)
 
-    from vbes.baselines.cli import add_train_imitation
+    from vbes.commands.baselines import add_train_imitation
 
     add_train_imitation(train_sub)
 
-    from vbes.evaluation.cli import add_commands as add_evaluation_commands
+    from vbes.commands.evaluation import add_commands as add_evaluation_commands
 
     add_evaluation_commands(sub)
 
@@ -757,7 +758,7 @@ def _cmd_zoo_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_zoo_add(args: argparse.Namespace) -> int:
-    from vbes.behaviors import zoo
+    from vbes.workflows import zoo
 
     evaluation = Path(args.evaluation) if args.evaluation else None
     dest = zoo.add(Path(args.run), args.name, seeds=args.seeds, workers=args.workers, evaluation=evaluation)
@@ -768,7 +769,7 @@ def _cmd_zoo_add(args: argparse.Namespace) -> int:
 def _cmd_zoo_retrain(args: argparse.Namespace) -> int:
     import json
 
-    from vbes.behaviors import zoo
+    from vbes.workflows import zoo
 
     _claim_out(args.out, PUSH_RUNS_KIND, args.overwrite, _push_runs)
     if args.name in zoo.entries("push"):  # else retrain names the known entries

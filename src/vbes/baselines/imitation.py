@@ -43,9 +43,9 @@ from torch import Tensor, nn
 
 from vbes.behaviors.base import Behavior, register
 from vbes.config import ConfigError, from_dict, require, to_dict
-from vbes.evaluation.stats import Rate
 from vbes.files import atomic_write_bytes
 from vbes.sim.env import AbstractState, ControlConfig
+from vbes.stats import Rate
 
 Inputs = Literal["image", "grnn"]
 

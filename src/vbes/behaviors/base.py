@@ -18,7 +18,6 @@ import hashlib
 import json
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from importlib import import_module
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any, ClassVar
@@ -117,16 +116,25 @@ def register(kind: str):
 
 
 def kinds() -> dict[str, type[Behavior]]:
-    """All registered kinds (vbes's own, decorated user classes, and entry points)."""
+    """All registered kinds: decorated classes, and those of the ``vbes.behaviors`` entry
+    points, loaded once. vbes's own kinds register the same way (pyproject.toml, one entry
+    point per kind), so this module imports none of them: the grasp and push kinds import it,
+    and the imitation baseline's kind lives in a higher layer."""
     global _ENTRY_POINTS_LOADED
-    for module in ("vbes.behaviors.grasp", "vbes.behaviors.push", "vbes.baselines.imitation"):  # built-in kinds
-        import_module(module)
-
     if not _ENTRY_POINTS_LOADED:
         _ENTRY_POINTS_LOADED = True
         for ep in entry_points(group="vbes.behaviors"):
             ep.load()
     return dict(_KINDS)
+
+
+def kind(name: str) -> type[Behavior] | None:
+    """The class of kind ``name``, loading only its entry point where it is not registered yet
+    (building a grasp library does not import the learned kinds' dependencies)."""
+    if name not in _KINDS:
+        for ep in entry_points(group="vbes.behaviors", name=name):
+            ep.load()
+    return _KINDS.get(name) or kinds().get(name)
 
 
 @dataclass
@@ -164,10 +172,10 @@ class LibrarySpec:
 
 def make_behavior(spec: BehaviorSpec, where: str = "behavior") -> Behavior:
     """Instantiate one spec; unknown kinds and bad parameters raise a one-line ConfigError."""
-    registry = kinds()
-    cls = registry.get(spec.kind)
+    cls = kind(spec.kind)
     if cls is None:
-        raise ConfigError(f"{where}.kind: unknown behavior kind {spec.kind!r} (known: {', '.join(sorted(registry))})")
+        known = ", ".join(sorted(kinds()))
+        raise ConfigError(f"{where}.kind: unknown behavior kind {spec.kind!r} (known: {known})")
     params = from_dict(cls.Params, spec.params, f"{where}.params")
     check = getattr(params, "validate", None)
     if check is not None:
@@ -188,9 +196,8 @@ def build_library(spec: LibrarySpec, where: str = "library") -> list[Behavior]:
 def check_tasks(spec: LibrarySpec, where: str = "library") -> None:
     """ConfigError naming the first behavior whose kind is made for another task than the
     library's (a grasp controller in a push library would run in the push env)."""
-    registry = kinds()
     for i, b in enumerate(spec.behaviors):
-        cls = registry.get(b.kind)
+        cls = kind(b.kind)
         made_for = getattr(cls, "task", "any")
         if spec.task != "any" and made_for not in ("any", spec.task):
             raise ConfigError(

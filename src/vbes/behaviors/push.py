@@ -1,5 +1,5 @@
 """Push behaviors: learned goal-conditioned policies (:class:`PolicyBehavior`, trained by
-:mod:`vbes.behaviors.push_training`) and an engineered closed-loop pusher
+:mod:`vbes.workflows.push_training`) and an engineered closed-loop pusher
 (:class:`ScriptedPusher`), an extra library member."""
 
 from __future__ import annotations

@@ -38,3 +38,12 @@ def run_episode(
         if terminated or truncated:
             break
     return EpisodeResult(bool(info["is_success"]), float(info["distance"]), steps, bool(info["blowup"]))
+
+
+def one_thread() -> None:
+    """One torch thread per simulation worker: learned behaviors run tiny networks, and two
+    threads per worker on shared cores made spawned workers ~3x slower (a forked child gets
+    one thread from torch's fork handler, a spawned one does not)."""
+    import torch
+
+    torch.set_num_threads(1)

@@ -1,4 +1,5 @@
-"""The model zoo: trained push policies shipped with vbes (``src/vbes/zoo/push/<name>/``).
+"""The model zoo's lookup: trained push policies shipped with vbes (``src/vbes/zoo/push/<name>/``);
+adding and retraining entries is :mod:`vbes.workflows.zoo`.
 
 Only runs of vbes's own ``vbes library train-push`` enter it (``vbes library zoo add``), each
 with what reproduces and judges it: ``config.json`` (the run's full training config, seed
@@ -11,17 +12,11 @@ trains the same config from scratch. Library specs refer to zoo policies as
 
 from __future__ import annotations
 
-import io
-import json
 import os
-import shutil
-import subprocess
 from pathlib import Path
 from typing import Any
 
-from vbes.config import ConfigError, from_dict, read_json, to_dict
-from vbes.evaluation.stats import Rate
-from vbes.files import atomic_write_bytes
+from vbes.config import read_json
 
 SHIPPED = Path(__file__).resolve().parents[1] / "zoo"
 
@@ -46,134 +41,3 @@ def entries(task: str = "push") -> dict[str, dict[str, Any]]:
     if not root.is_dir():
         return {}
     return {d.name: read_json(d / "card.json") for d in sorted(root.iterdir()) if (d / "card.json").is_file()}
-
-
-def measure_success(run_dir: Path, seeds: int, workers: int = 2) -> tuple[Rate, dict[str, Any]]:
-    """Success of a run's policy on its own training configurations x ``seeds``."""
-    from vbes.behaviors.base import BehaviorSpec, LibrarySpec
-    from vbes.behaviors.evaluate import evaluate_library
-    from vbes.behaviors.push_training import PushTrainConfig
-
-    config = from_dict(PushTrainConfig, read_json(run_dir / "config.json"), str(run_dir / "config.json"))
-    spec = LibrarySpec(
-        "zoo-check",
-        "push",
-        [BehaviorSpec(config.name, "sb3-policy", {"checkpoint": str(run_dir / "policy.zip"), "algo": config.algo})],
-    )
-    result = evaluate_library(spec, config.catalogue, "train", seeds=seeds, workers=workers, subset=config)
-    wins = sum(r[config.name] for r in result.rows)
-    return Rate(int(wins), len(result.rows)), to_dict(config)
-
-
-def success_from_evaluation(success_csv: Path, run_dir: Path) -> tuple[Rate, dict[str, Any], int]:
-    """The run's success on its own training configurations, read from a ``vbes library
-    evaluate`` success.csv of the training split in which it is a column."""
-    import csv
-
-    from vbes.behaviors.push_training import PushTrainConfig, in_subset
-
-    config = from_dict(PushTrainConfig, read_json(run_dir / "config.json"), str(run_dir / "config.json"))
-    if not Path(success_csv).is_file():
-        raise ConfigError(f"{success_csv}: no such evaluation (a success.csv of vbes library evaluate)")
-    rows = list(csv.DictReader(io.StringIO(Path(success_csv).read_text())))
-    if not rows or config.name not in rows[0]:
-        raise ConfigError(f"{success_csv}: has no column {config.name!r} (the run's name)")
-    mine = [r for r in rows if in_subset(config, r["category"], r["pose"])]
-    seeds = len({int(r["seed"]) // 100_000 for r in mine})
-    return Rate(sum(int(r[config.name]) for r in mine), len(mine)), to_dict(config), seeds
-
-
-def add(
-    run_dir: Path,
-    name: str | None = None,
-    seeds: int = 3,
-    workers: int = 2,
-    task: str = "push",
-    evaluation: Path | None = None,
-) -> Path:
-    """Copy a finished training run into the zoo with its card; returns the entry folder. Its
-    success is measured now (``seeds`` episodes per configuration of its subset), or read from
-    ``evaluation`` (a success.csv of the training split that has the run as a column)."""
-    run_dir = Path(run_dir)
-    missing = [f for f in FILES if not (run_dir / f).is_file()]
-    if missing:
-        raise ConfigError(f"{run_dir}: not a finished vbes train-push run (missing {', '.join(missing)})")
-    if evaluation is not None:
-        rate, config, seeds = success_from_evaluation(Path(evaluation), run_dir)
-    else:
-        rate, config = measure_success(run_dir, seeds, workers)
-    name = name or config["name"]
-    dest = zoo_dir() / task / name
-    tmp = dest.with_name(dest.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    for f in FILES:
-        shutil.copy2(run_dir / f, tmp / f)
-    card = {
-        "name": name,
-        "algo": config["algo"],
-        "seed": config["seed"],
-        "catalogue": config["catalogue"],
-        "subset": {k: config[k] for k in ("categories", "poses", "groups")},
-        "steps": read_json(run_dir / "summary.json").get("steps"),
-        "kept": read_json(run_dir / "summary.json").get("kept", {"policy": "last"}),
-        "warm_start": config.get("warm_start"),
-        "success_on_training_configurations": {**rate.as_dict(), "seeds": seeds},
-        "command": retrain_command(name, task),
-        "vbes_commit": _commit(),
-    }
-    atomic_write_bytes(tmp / "card.json", json.dumps(card, indent=1).encode())
-    if dest.exists():
-        shutil.rmtree(dest)
-    tmp.replace(dest)
-    return dest
-
-
-def retrain_command(name: str, task: str = "push") -> str:
-    return f"vbes library zoo retrain {name} --out runs/zoo-retrain"
-
-
-def retrain(name: str, out: str, task: str = "push") -> dict[str, Any]:
-    """Train a zoo entry's config from scratch into ``out`` (its warm start, if any, must exist)."""
-    from vbes.behaviors.push_training import PushTrainConfig, train_push
-
-    folder = zoo_dir() / task / name
-    if not (folder / "config.json").is_file():
-        known = ", ".join(entries(task)) or "none"
-        raise ConfigError(f"zoo: no entry {name!r} (known: {known})")
-    data = read_json(folder / "config.json")
-    data["out"] = out
-    if data.get("warm_start"):  # specialists start from the generalist retrained beside them
-        data["warm_start"] = str(Path(out) / "generalist" / "checkpoint.zip")
-    config = from_dict(PushTrainConfig, data, str(folder / "config.json"))
-    if (Path(out) / config.name / "checkpoint.zip").exists():
-        raise ConfigError(f"{out}/{config.name}: a run is already there (retrain starts from scratch)")
-    return train_push(config)
-
-
-def _commit() -> str | None:
-    try:
-        res = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=SHIPPED.parent)
-    except OSError:
-        return None
-    return res.stdout.strip() or None
-
-
-def push_library_spec() -> Any:
-    """The shipped push library: every zoo push policy, then the engineered pushers."""
-    from vbes.behaviors.base import BehaviorSpec, LibrarySpec
-    from vbes.behaviors.push import scripted_push_library_spec
-
-    cards = entries("push")
-    if not cards:
-        raise ConfigError(f"library push-zoo: the model zoo has no push policies ({zoo_dir() / 'push'} is empty)")
-    learned = [
-        BehaviorSpec(name, "sb3-policy", {"checkpoint": f"{PREFIX}push/{name}/policy.zip", "algo": card["algo"]})
-        for name, card in cards.items()
-    ]
-    return LibrarySpec(
-        name="push-zoo",
-        task="push",
-        behaviors=learned + scripted_push_library_spec().behaviors,
-        description="the model zoo's push policies (generalist + specialists) and the engineered pushers",
-    )

@@ -8,7 +8,7 @@ from __future__ import annotations
 import tempfile
 from dataclasses import replace
 
-from vbes.behaviors.push_training import PushTrainConfig, train_push
+from vbes.workflows.push_training import PushTrainConfig, train_push
 
 
 def bench_push_training(steps: int = 3000, catalogue: str = "push-small") -> list[tuple[str, dict]]:

@@ -87,7 +87,7 @@ class SceneWorker:
 
     def __init__(self, job: Job, worker_process: bool = True):
         from vbes.behaviors.base import LibrarySpec, build_library
-        from vbes.behaviors.evaluate import one_thread
+        from vbes.behaviors.runner import one_thread
         from vbes.objects.catalogue import CatalogueConfig, build_catalogue
         from vbes.sim.settle import SettleCheck
 

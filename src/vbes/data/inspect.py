@@ -12,7 +12,7 @@ import numpy as np
 from vbes.config import ConfigError
 from vbes.data.schema import SPLITS
 from vbes.data.store import SceneStore, disk_usage
-from vbes.evaluation.stats import Rate
+from vbes.stats import Rate
 
 
 def info(path: str | Path) -> dict[str, Any]:

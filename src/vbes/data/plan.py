@@ -181,7 +181,7 @@ def make_env(task: str, env: dict[str, Any]):
 
 def resolve(config: CollectConfig, workers: int | None = 1) -> Resolved:
     """Load the catalogue, library and env of ``config``, check them and build the plan."""
-    from vbes.behaviors.evaluate import library_spec
+    from vbes.behaviors.library import library_spec
     from vbes.objects.catalogue import build_catalogue, catalogue_config
     from vbes.sim.settle import SettleCheck
 

@@ -1,5 +1,5 @@
 """Evaluation: success statistics with intervals; closed-loop evaluation and reports follow."""
 
-from vbes.evaluation.stats import Rate, wilson_interval
+from vbes.stats import Rate, wilson_interval
 
 __all__ = ["Rate", "wilson_interval"]

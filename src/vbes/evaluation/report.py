@@ -22,8 +22,8 @@ import numpy as np
 
 from vbes.evaluation.online import Rollouts
 from vbes.evaluation.policies import Scores
-from vbes.evaluation.stats import Rate
 from vbes.files import atomic_write_bytes
+from vbes.stats import Rate
 
 #: Margins over the best single behavior the issue asks of V-BEs, per task.
 MARGIN = {"grasp": 0.25, "push": 0.03}

@@ -8,5 +8,5 @@
 * :mod:`~vbes.selector.train`, :mod:`~vbes.selector.validate`: resumable training, validation
   on held-out objects; :mod:`~vbes.selector.checkpoint`: checkpoints tied to a library.
 * :mod:`~vbes.selector.inference`: :class:`Selector` (views -> box and ranked behaviors).
-* :mod:`~vbes.selector.pictures`, :mod:`~vbes.selector.cli`: pictures and commands.
+* :mod:`~vbes.selector.pictures`, :mod:`~vbes.commands.selector`: pictures and commands.
 """

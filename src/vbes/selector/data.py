@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -21,50 +21,12 @@ from torch import Tensor
 
 from vbes import geometry
 from vbes.config import ConfigError
+from vbes.selector.items import DataSplits, SceneSource
 
 if TYPE_CHECKING:
-    from vbes.behaviors.base import LibrarySpec
+    pass
 
 ARRAY_KEYS = ("rgb", "depth", "intrinsics", "world_T_cam", "box_center", "box_half_extents", "labels", "label_mask")
-
-
-class SceneSource(Protocol):
-    """A map-style dataset of scene items."""
-
-    def __len__(self) -> int: ...
-
-    def __getitem__(self, index: int) -> dict[str, Any]: ...
-
-
-@dataclass
-class DataSplits:
-    """Training and held-out scenes, and the behavior library their labels refer to."""
-
-    train: SceneSource
-    val: SceneSource
-    behaviors: list[str]
-    library: str
-    """Name of the library spec the labels were collected with."""
-    spec: LibrarySpec | None = None
-    """That library spec itself, where known (mirroring scenes needs its behaviors' mirror images)."""
-    digest: dict[str, Any] | None = None
-    """The library's identity by content (:func:`vbes.behaviors.base.library_digest`): the stores'
-    own where they carry one, else computed from ``spec`` (None where neither can be had)."""
-
-    def __post_init__(self) -> None:
-        if self.digest is None and self.spec is not None:
-            self.digest = spec_digest(self.spec)
-
-
-def spec_digest(spec: LibrarySpec) -> dict[str, Any] | None:
-    """``library_digest(spec)``, or None where it cannot be computed here (a model file of a
-    behavior missing on this machine): checks then fall back to the behavior names."""
-    from vbes.behaviors.base import library_digest
-
-    try:
-        return library_digest(spec, f"library {spec.name!r}")
-    except ConfigError:
-        return None
 
 
 @dataclass
@@ -147,26 +109,6 @@ def check_views(
             raise ConfigError(
                 f"{where}[{i}].world_T_cam: expected a rigid transform, got {np.round(world_T_cam[i], 4).tolist()}"
             )
-
-
-def views_from_list(views: Sequence[Any], where: str = "views") -> dict[str, np.ndarray]:
-    """Stack :class:`vbes.sim.View`-like objects (rgb, depth, K, world_T_cam) into item arrays,
-    refusing views of different sizes."""
-    if not views:
-        raise ConfigError(f"{where}: expected at least one view")
-    first = np.asarray(views[0].rgb).shape
-    for i, v in enumerate(views):
-        if np.asarray(v.rgb).shape != first or np.asarray(v.depth).shape != first[:2]:
-            raise ConfigError(
-                f"{where}[{i}]: expected a {first[1]} x {first[0]} view like views[0], "
-                f"got rgb {np.asarray(v.rgb).shape} and depth {np.asarray(v.depth).shape}"
-            )
-    return {
-        "rgb": np.stack([np.asarray(v.rgb) for v in views]),
-        "depth": np.stack([np.asarray(v.depth, dtype=np.float32) for v in views]),
-        "intrinsics": np.stack([np.asarray(v.K, dtype=np.float32) for v in views]),
-        "world_T_cam": np.stack([np.asarray(v.world_T_cam, dtype=np.float32) for v in views]),
-    }
 
 
 def collate(items: Sequence[dict[str, Any]]) -> dict[str, Any]:

@@ -54,7 +54,7 @@ def _library_names(library: Any) -> tuple[list[str] | None, str | None]:
     if library is None:
         return None, None
     if isinstance(library, str):
-        from vbes.behaviors.evaluate import library_spec
+        from vbes.behaviors.library import library_spec
 
         library = library_spec(library)
     if hasattr(library, "behaviors"):

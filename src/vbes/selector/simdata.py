@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 
 from vbes.config import ConfigError
-from vbes.selector.data import DataSplits, views_from_list
+from vbes.selector.items import DataSplits, views_from_list
 
 
 @dataclass
@@ -91,7 +91,7 @@ def render_scenes(config: SimSceneConfig, split: str, count: int, progress: bool
 
 
 def _library(name: str):
-    from vbes.behaviors.evaluate import library_spec
+    from vbes.behaviors.library import library_spec
 
     return library_spec(name)
 

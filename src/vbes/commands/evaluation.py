@@ -134,7 +134,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from vbes.reproduce import reproduce
+    from vbes.pipeline.reproduce import reproduce
 
     summary, out = reproduce(
         args.task,

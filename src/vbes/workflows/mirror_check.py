@@ -27,7 +27,7 @@ import numpy as np
 
 from vbes.behaviors.base import LibrarySpec, build_library, mirror_permutation, turn_sources
 from vbes.config import ConfigError
-from vbes.evaluation.stats import Rate
+from vbes.stats import Rate
 
 FLIP_Y = np.diag([1.0, -1.0, 1.0])
 
@@ -88,8 +88,7 @@ def _check_chunk(
     """(configuration, original, mirrored or turned, rerun) rows; runs in a worker process."""
     import gymnasium as gym
 
-    from vbes.behaviors.evaluate import one_thread
-    from vbes.behaviors.runner import run_episode
+    from vbes.behaviors.runner import one_thread, run_episode
     from vbes.config import from_dict
     from vbes.objects.catalogue import build_catalogue, catalogue_config
     from vbes.sim import ENV_IDS

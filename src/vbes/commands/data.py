@@ -2,7 +2,7 @@
 
 :func:`add_commands` adds ``vbes collect`` and ``vbes data {info,verify,show}``; :func:`add_bench`
 adds ``vbes bench collect``. Handlers return an exit status; bad input raises ConfigError
-(``vbes.cli.main`` prints it on one line and exits 2). ``python -m vbes.data.cli`` runs
+(``vbes.cli.main`` prints it on one line and exits 2). ``python -m vbes.commands.data`` runs
 these commands alone.
 """
 

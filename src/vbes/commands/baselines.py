@@ -7,9 +7,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+from vbes.commands.selector import claim_out, clear_out
 from vbes.config import from_dict, read_json, to_dict
 from vbes.files import mark_folder
-from vbes.selector.cli import claim_out, clear_out
 
 #: The kind of output ``vbes train imitation --out`` holds (:func:`vbes.files.mark_folder`).
 RUN_KIND = "imitation run"

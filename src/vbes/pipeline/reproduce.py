@@ -247,7 +247,7 @@ def reproduce(
 ) -> tuple[dict[str, Any], Path]:
     """Run (or resume) the pipeline; the evaluation summary and the run folder. ``out`` must
     be new, empty or a run folder, unless ``overwrite``."""
-    from vbes.behaviors.evaluate import library_spec
+    from vbes.behaviors.library import library_spec
     from vbes.data.collect import collect
     from vbes.data.plan import CollectConfig
     from vbes.evaluation.online import EvalConfig
@@ -320,7 +320,7 @@ def reproduce(
     runs = ablation_runs(ablation_config, out / "baselines")
     a3d = None
     if task == "grasp":
-        from vbes.behaviors.push_training import PushTrainConfig
+        from vbes.workflows.push_training import PushTrainConfig
 
         fields = {"name": "abstract-3d", "task": "grasp", "catalogue": s.catalogue, "out": str(out / "baselines")}
         a3d = from_dict(PushTrainConfig, {**fields, **s.abstract_3d}, "abstract_3d")
@@ -342,7 +342,7 @@ def reproduce(
                 **{k: best.get(k) for k in ("selection", "auc", "loss/total")},
             }
         if a3d is not None:
-            from vbes.behaviors.push_training import train_push
+            from vbes.workflows.push_training import train_push
 
             summary = train_push(a3d, progress=progress)
             keep = ("steps", "final_success", "wall_s_this_run", "env_steps_per_s")

@@ -26,29 +26,10 @@ import numpy as np
 from tqdm import tqdm
 
 from vbes.behaviors.base import LibrarySpec, build_library
-from vbes.behaviors.grasp import grasp_library_spec
-from vbes.behaviors.push import scripted_push_library_spec
+from vbes.behaviors.runner import one_thread
 from vbes.config import ConfigError
-from vbes.evaluation.stats import Rate
 from vbes.files import atomic_write_bytes
-
-
-def _push_zoo() -> LibrarySpec:
-    from vbes.behaviors.zoo import push_library_spec
-
-    return push_library_spec()
-
-
-LIBRARIES = {"grasp-30": grasp_library_spec, "push-scripted": scripted_push_library_spec, "push-zoo": _push_zoo}
-
-
-def library_spec(name_or_path: str) -> LibrarySpec:
-    """A built-in library by name, or a saved library spec (JSON)."""
-    if name_or_path in LIBRARIES:
-        return LIBRARIES[name_or_path]()
-    if not Path(name_or_path).is_file():
-        raise ConfigError(f"library {name_or_path!r}: not a built-in library ({', '.join(LIBRARIES)}) nor a JSON file")
-    return LibrarySpec.load(Path(name_or_path))
+from vbes.stats import Rate
 
 
 @dataclass
@@ -95,7 +76,7 @@ class EvalResult:
     def specialist_comparison(self) -> dict[str, Any]:
         """Each learned specialist against the generalist(s) on the specialist's own subset
         (the same episodes), and the library's oracle there."""
-        from vbes.behaviors.push_training import in_subset
+        from vbes.workflows.push_training import in_subset
 
         def whole(c: Any) -> bool:
             return not (c.categories or c.poses or c.groups)
@@ -118,9 +99,9 @@ class EvalResult:
 
 def policy_configs(spec: LibrarySpec) -> dict[str, Any]:
     """Learned members whose training config sits beside their policy (runs and zoo entries)."""
-    from vbes.behaviors.push_training import PushTrainConfig
     from vbes.behaviors.zoo import resolve
     from vbes.config import from_dict, read_json
+    from vbes.workflows.push_training import PushTrainConfig
 
     out = {}
     for b in spec.behaviors:
@@ -130,15 +111,6 @@ def policy_configs(spec: LibrarySpec) -> dict[str, Any]:
         if path.is_file():
             out[b.name] = from_dict(PushTrainConfig, read_json(path), str(path))
     return out
-
-
-def one_thread() -> None:
-    """One torch thread per simulation worker: learned behaviors run tiny networks, and two
-    threads per worker on shared cores made spawned workers ~3x slower (a forked child gets
-    one thread from torch's fork handler, a spawned one does not)."""
-    import torch
-
-    torch.set_num_threads(1)
 
 
 def _task_env(task: str):
@@ -199,7 +171,7 @@ def evaluate_library(
     subset: Any = None,
 ) -> EvalResult:
     """Every behavior of ``spec`` on the ``split`` configurations (only those in ``subset``,
-    a :class:`~vbes.behaviors.push_training.PushTrainConfig`, when given) x ``seeds``."""
+    a :class:`~vbes.workflows.push_training.PushTrainConfig`, when given) x ``seeds``."""
     from vbes.objects.catalogue import build_catalogue, catalogue_config
     from vbes.sim.settle import SettleCheck
 
@@ -210,7 +182,7 @@ def evaluate_library(
     confs = catalogue.configurations[split]  # type: ignore[index]
     indices = list(range(len(confs)))
     if subset is not None:
-        from vbes.behaviors.push_training import in_subset
+        from vbes.workflows.push_training import in_subset
 
         indices = [i for i in indices if in_subset(subset, catalogue.category_of[confs[i].object], confs[i].pose)]
     if max_configurations is not None:

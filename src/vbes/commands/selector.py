@@ -211,11 +211,11 @@ VALIDATE_FIGURES = (
 
 def _cmd_selector_validate(args: argparse.Namespace) -> int:
     from vbes.config import to_dict
-    from vbes.evaluation.stats import Rate
     from vbes.files import atomic_write_bytes
     from vbes.selector.checkpoint import check_library, load_net
     from vbes.selector.data import Concat, open_data
     from vbes.selector.validate import validate
+    from vbes.stats import Rate
 
     _threads(args)
     path = Path(args.checkpoint)

@@ -1,0 +1,1 @@
+"""The command line, one module per command group; :mod:`vbes.cli` mounts them."""

@@ -1,0 +1,1 @@
+"""The staged, resumable end-to-end pipeline (``vbes reproduce``, ``vbes demo``)."""
