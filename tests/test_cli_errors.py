@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from vbes import cli
+from vbes.commands import demo, errors, library, objects
 from vbes.commands.evaluation import is_report
 from vbes.config import ConfigError
 from vbes.files import MARKER, claim_folder, output_kind
@@ -123,13 +124,13 @@ def test_recognise_rules_of_unmarked_outputs(tmp_path):
         return True
 
     cases = [
-        (cli._object_summaries, ["grasp-tiny/catalogue.json", "gallery.png"], ["grasp-tiny/other.json"]),
-        (cli._library_evaluations, ["grasp-30-grasp-tiny-train/success.csv"], ["notes.txt"]),
-        (cli._push_runs, ["generalist/config.json", "generalist/curve.csv", "library.json"], ["x/curve.csv"]),
+        (objects.object_summaries, ["grasp-tiny/catalogue.json", "gallery.png"], ["grasp-tiny/other.json"]),
+        (library.library_evaluations, ["grasp-30-grasp-tiny-train/success.csv"], ["notes.txt"]),
+        (library.push_runs, ["generalist/config.json", "generalist/curve.csv", "library.json"], ["x/curve.csv"]),
         (is_report, ["rollouts/header.json"], ["rollouts.txt"]),
         (is_report, ["table.md", "summary.json", "index.html"], ["table.md"]),
         (is_reproduce_run, ["stages/objects.json", "library.json", "data/x"], ["stages/a.json", "mine.txt"]),
-        (cli._reproduce_runs, ["grasp-tiny/stages/objects.json"], ["grasp-tiny/other"]),
+        (demo.reproduce_runs, ["grasp-tiny/stages/objects.json"], ["grasp-tiny/other"]),
     ]
     for i, (recognise, good, bad) in enumerate(cases):
         assert accepted(folder(f"good{i}", good), recognise), (recognise, good)
@@ -173,12 +174,12 @@ def test_full_disk_is_one_line_and_status_1(tmp_path, monkeypatch, capsys, wrapp
 def test_the_line_names_the_command_and_the_file_the_user_named():
     parser = cli.build_parser()
     args = parser.parse_args(["data", "info", "x"])
-    assert cli._command_words(parser, args) == ["data", "info"]
+    assert errors.command_words(parser, args) == ["data", "info"]
     partial = PermissionError(errno.EACCES, "Permission denied", "/d/.lib.json.k3j_x9a2.partial")
-    assert cli._os_error_line(["library", "show"], partial) == "vbes: library show: /d/lib.json: Permission denied"
+    assert errors.os_error_line(["library", "show"], partial) == "vbes: library show: /d/lib.json: Permission denied"
     staging = OSError(errno.EROFS, "Read-only file system", "/d/.out.staging-ab12cd34")
-    assert cli._os_error_line(["scenes"], staging) == "vbes: scenes: /d/out: Read-only file system"
-    assert cli._os_error_line(["x"], OSError("no file\nat all")) == "vbes: x: no file at all"
+    assert errors.os_error_line(["scenes"], staging) == "vbes: scenes: /d/out: Read-only file system"
+    assert errors.os_error_line(["x"], OSError("no file\nat all")) == "vbes: x: no file at all"
 
 
 def test_unwritable_folder_as_another_user_is_one_line_and_status_1():

@@ -1,7 +1,7 @@
 """Typed dataclass configs: build them from plain dicts with one-line errors.
 
 Every config in vbes is a dataclass with defaults. :func:`from_dict` turns a nested dict
-(from a YAML/JSON file, a CLI, or ``gymnasium.make`` keyword arguments) into one, refusing
+(from a JSON file, a CLI, or ``gymnasium.make`` keyword arguments) into one, refusing
 unknown fields and values of the wrong type with a :class:`ConfigError` that names the
 dotted path of the field, so ``vbes`` can print it on one line and exit non-zero.
 """

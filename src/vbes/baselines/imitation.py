@@ -18,8 +18,8 @@ after the first iteration, the variant of Ross et al.'s analysis), asks the expe
 action at every visited state, aggregates, and retrains on everything. The expert labels a
 learner's state by its feedback form (:meth:`Behavior.feedback`: a grasp controller's phase
 read off the state): its phase machine fed the learner's states would time out of phases the
-learner never reached and label those states with actions no state explains (measured: that
-expert made the learner worse with every DAgger iteration, BENCHMARKS.md). Those learner
+learner never reached and label those states with actions no state explains (BENCHMARKS.md
+has what that did to DAgger). Those learner
 rollouts are the training curve: success on the training scenes per iteration. Every
 iteration ends with a checkpoint; a rerun resumes.
 """

@@ -1,7 +1,7 @@
 """The grasp library: the paper's open-loop controllers ``pi(a | g; p_grasp, q_grasp)``.
 
 A controller is fixed by where it grasps relative to the object's (world, axis-aligned) box
-and how it approaches (SPEC 3): *top* grasps come straight down onto the top centre at one
+and how it approaches: *top* grasps come straight down onto the top centre at one
 of six wrist yaws over 180 deg; *side* grasps come from the right (-y), left (+y) or far
 (+x) side at an elevation between 45 and 81 deg, pointing at the box centre in the x-y
 plane, onto that side's top edge, fingers closing across the wall (roll 90 deg). Both go

@@ -1,6 +1,6 @@
 """``vbes bench push-training``: env and gradient steps per second of the push-policy recipe
 (4 envs, 2 gradient steps per vector step, goal features, Q-filtered BC term) against plain
-single-env, one-gradient-step-per-env-step DDPG+HER (the ~50 env steps/s reference of SPEC 6),
+single-env, one-gradient-step-per-env-step DDPG+HER (the ~50 env steps/s reference),
 both measured in this process on the same catalogue."""
 
 from __future__ import annotations

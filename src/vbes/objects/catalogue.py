@@ -89,7 +89,7 @@ class CatalogueConfig:
     imported: tuple[str, ...] = ()
     """Folders written by ``vbes objects import``; their objects join the pool by category."""
     mass: float = 0.2
-    """Every object's mass (kg): equal for all objects, as in the authors' code (SPEC 2)."""
+    """Every object's mass (kg): equal for all objects, as in the authors' code."""
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     decomposition: DecompositionConfig = field(default_factory=DecompositionConfig)
 
@@ -126,7 +126,7 @@ def _preset(
     )
 
 
-#: The paper's sets (SPEC 2) and CPU-scale versions of them.
+#: The paper's sets and CPU-scale versions of them.
 PRESETS: dict[str, Callable[[], CatalogueConfig]] = {
     "grasp-tiny": _preset("grasp-tiny", GRASP_CATEGORIES, 12, 6, 12, 6, GRASP_MASS),
     "grasp-small": _preset("grasp-small", GRASP_CATEGORIES, 24, 6, 60, 20, GRASP_MASS),
@@ -135,10 +135,9 @@ PRESETS: dict[str, Callable[[], CatalogueConfig]] = {
     # selector, none an instance of grasp-small's (its test objects stay unseen)
     "grasp-small-s1": lambda: dataclasses.replace(PRESETS["grasp-small"](), name="grasp-small-s1", seed=1),
     # grasp-small with 72 more training instances (90 in all) and 5x the training
-    # configurations: the same 6 test objects and test configurations. The small selector
-    # selected 0.90-0.92 x oracle on those test objects from 90 training objects, 0.87 from
-    # 54 and 0.80 from 18 (BENCHMARKS.md), so `vbes reproduce --task grasp --scale small`
-    # collects this set.
+    # configurations: the same 6 test objects and test configurations, so the small selector
+    # learns from more objects and is scored on the same unseen ones (`vbes reproduce --task
+    # grasp --scale small` collects this set; what more objects bring: BENCHMARKS.md).
     "grasp-small-plus": lambda: dataclasses.replace(
         PRESETS["grasp-small"](), name="grasp-small-plus", extra_train_objects=72, train_configurations=300
     ),

@@ -1,6 +1,6 @@
 """Procedural object families: one seeded generator per category of the paper's object sets.
 
-ShapeNet cannot be shipped or fetched here, so each category of the paper (SPEC 2) is a
+ShapeNet cannot be shipped or fetched here, so each category of the paper is a
 parametric family whose parameters are drawn from seeded ranges chosen to cover real
 intra-category variety. Every generator returns a watertight mesh in metres, in the object
 frame of :mod:`vbes.objects.model` (resting on z = 0, centred in x-y, up = +z), plus the

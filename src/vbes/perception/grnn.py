@@ -2,7 +2,7 @@
 
 Each view is lifted into the memory grid (:func:`vbes.perception.geometry.lift_views`: the
 channels ``[occupancy, occupancy * rgb, free]``), run through a 3D encoder-decoder with skip
-connections (3 stride-2 3D convolutions, transposed convolutions back up; SPEC section 4) and
+connections (3 stride-2 3D convolutions, transposed convolutions back up) and
 fused over views by a valid-mask weighted mean; or, with ``fusion="input"``, the lifted inputs
 are fused first and the network runs once (S times cheaper, for the CPU presets). Everything is
 differentiable, so the selector's loss trains the 3D network.

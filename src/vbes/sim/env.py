@@ -89,7 +89,7 @@ class ControlConfig:
 
 @dataclass
 class TaskConfig:
-    """Where objects start, where goals go, and when an episode succeeds (SPEC section 2)."""
+    """Where objects start, where goals go, and when an episode succeeds (the paper's tasks)."""
 
     kind: Literal["push", "grasp"] = "push"
     object_area: tuple[float, float] = (0.30, 0.30)
@@ -657,7 +657,7 @@ def push_config() -> EnvConfig:
 
 def grasp_config() -> EnvConfig:
     # one no-slip pass: without it held objects creep out of the fingers within a few seconds
-    # (measured: library oracle on plates and bottles 0.40 -> 0.90)
+    # (its effect on the library's oracle: BENCHMARKS.md)
     return EnvConfig(
         task=grasp_task(),
         control=ControlConfig(orientation="absolute"),

@@ -124,7 +124,7 @@ def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneM
     spec.stat.center = [*config.table_center_xy, config.table_height]
 
     # Robot: stand the base where gymnasium's Fetch tasks put it, drop the (immovable) base
-    # slides, and weld the gripper to the mocap body with identity relative pose (SPEC 6).
+    # slides, and weld the gripper to the mocap body with identity relative pose.
     base = spec.body("robot0:base_link")
     base.pos = [config.robot_base_xy[0], config.robot_base_xy[1], 0.0]
     for name in ("robot0:slide0", "robot0:slide1", "robot0:slide2"):

@@ -1,5 +1,5 @@
 """The settle check: an object dropped onto the table must come to rest, stay on the table,
-not sink into it and not blow up. Catalogues use it to validate every object (SPEC 2: the
+not sink into it and not blow up. Catalogues use it to validate every object (the
 authors drop objects from 10 cm and let them settle).
 
 It runs in the task scene itself (same table, contact and solver settings), with the arm

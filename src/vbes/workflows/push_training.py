@@ -8,9 +8,9 @@ the same recipe in the grasp env gives Table 1's "Abstract 3D" grasp baseline:
 * envs: ``n_envs`` copies of ``vbes/Push-v0`` in one process (DummyVecEnv: a step costs
   ~1 ms, far less than a gradient step), each reset drawing a configuration of the subset;
 * algorithm: DDPG (TD3, SAC, TQC selectable) with ``HerReplayBuffer`` ('future' goals,
-  k = 4), 3 x 256 MLPs, lr 1e-3, polyak 0.95, batch 256 (SPEC 3);
+  k = 4), 3 x 256 MLPs, lr 1e-3, polyak 0.95, batch 256 (the paper's);
 * optional demonstrations: episodes of the engineered pusher are put in the replay buffer
-  before learning starts (SPEC 6: a naive single-env recipe stays at chance on this machine);
+  before learning starts (a naive single-env recipe stays at chance on a CPU budget);
 * checkpoints (model + replay buffer) every ``checkpoint_every`` steps into ``out/<name>/``;
   a rerun of the same command resumes from the latest one; TensorBoard logs, a progress
   bar, and ``curve.csv`` with the success rate on the subset at every evaluation.

@@ -1,4 +1,4 @@
-"""``vbes demo``: build each task's scene, render the camera rig, run one scripted episode.
+"""``vbes scenes``: build each task's scene, render the camera rig, run one scripted episode.
 
 Writes under ``out``: ``<task>/views.png`` (all rig views: RGB over depth, the object's
 projected 3D box drawn in each), ``<task>/episode.mp4`` (overview camera, goal shown) and

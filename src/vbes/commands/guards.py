@@ -1,0 +1,35 @@
+"""The ``--out`` guards the command groups share: refuse a folder that holds something other
+than what a command writes (:func:`vbes.files.claim_folder`), and mark the folder once a command
+writes into it. Each group's module names its kinds of output and how to recognise an
+unmarked one from before the markers."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+
+def visible(path: Path) -> list[Path]:
+    """The entries of a folder that are not hidden (markers, partial files)."""
+    return [p for p in path.iterdir() if not p.name.startswith(".")]
+
+
+def only(path: Path, names: set[str]) -> bool:
+    """Whether a folder holds something and only entries named ``names``."""
+    entries = visible(path)
+    return bool(entries) and all(p.name in names for p in entries)
+
+
+def claim_out(out: str | Path, kind: str, overwrite: bool, recognise: Callable[[Path], bool]) -> Path:
+    """Refuse an ``--out`` that holds something other than a ``kind`` (one line, status 2)."""
+    from vbes.files import claim_folder
+
+    return claim_folder(Path(out), kind, overwrite=overwrite, recognise=recognise)
+
+
+def mark_out(out: str | Path, kind: str) -> None:
+    """Create ``out`` and record that it holds a ``kind``."""
+    from vbes.files import mark_folder
+
+    Path(out).mkdir(parents=True, exist_ok=True)
+    mark_folder(Path(out), kind)
