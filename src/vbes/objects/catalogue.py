@@ -279,11 +279,12 @@ def object_specs(config: CatalogueConfig, extra: bool = True) -> list[ObjectSpec
     extras = _spread(config.extra_train_objects, bins) if extra else [0] * bins
     for cat, n, k in zip(config.categories, counts, extras, strict=True):
         specs += [ObjectSpec(f"{cat}-s{config.seed}-{i:03d}", cat, i) for i in range(n + k)]
-    for folder in config.imported:
+    for name in config.imported:
         from vbes.objects.importer import read_manifest
 
-        for entry in read_manifest(Path(folder)):
-            specs.append(ObjectSpec(entry["name"], entry["category"], imported=str(Path(folder) / entry["file"])))
+        folder = Path(name).expanduser()  # "~/sets/mine" in a catalogue JSON means the home folder
+        for entry in read_manifest(folder):
+            specs.append(ObjectSpec(entry["name"], entry["category"], imported=str(folder / entry["file"])))
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
