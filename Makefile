@@ -6,7 +6,7 @@ export MUJOCO_GL ?= egl
 
 .PHONY: demo test lint bench setup clean
 
-$(STAMP): pyproject.toml scripts/setup.sh
+$(STAMP): pyproject.toml zoo/pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh $(VENV)
 	touch $(STAMP)
 

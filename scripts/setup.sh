@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create (or reuse) the project's virtual environment and install vbes with its test extras.
+# Create (or reuse) the project's virtual environment and install vbes with its test extras
+# and the model zoo's data package (./zoo).
 # Called by `make demo` / `make test`; safe to re-run.
 set -euo pipefail
 VENV="${1:-.venv}"
@@ -28,4 +29,9 @@ fi
 # torch exactly 2.13.0: the CPU wheel on disk; any other release pulls a multi-GB CUDA build.
 "$VENV/bin/python" -m pip install -q "torch==2.13.0" 2>&1 | grep -v '^WARNING: Location' || true
 "$VENV/bin/python" -m pip install -q -e ".[test]" 2>&1 | grep -v '^WARNING: Location' || true
-"$VENV/bin/python" -c "import vbes, torch, mujoco" >/dev/null
+# The model zoo's shipped policies: the data package vbes-zoo in ./zoo (no download; editable,
+# so the ~31 MB stay in the repository; vbes never writes there: zoo add goes to the user's zoo).
+# setuptools warns about every editable install whose package maps to a folder; it is this one.
+"$VENV/bin/python" -m pip install -q -e ./zoo 2>&1 \
+    | sed '/BuildBackendWarning: Editable installation/,/with strategy/d' | grep -v '^WARNING: Location' || true
+"$VENV/bin/python" -c "import vbes, vbes_zoo, torch, mujoco" >/dev/null

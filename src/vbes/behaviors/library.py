@@ -12,10 +12,14 @@ from vbes.config import ConfigError
 
 
 def push_zoo_library_spec() -> LibrarySpec:
-    """The shipped push library: every zoo push policy, then the engineered pushers."""
+    """The shipped push library: every zoo push policy (:func:`vbes.behaviors.zoo.entries`: the
+    shipped ones and the user's, a user's entry shadowing a shipped one of its name, or those of
+    ``$VBES_ZOO_DIR`` alone), then the engineered pushers. Without ``$VBES_ZOO_DIR`` the shipped
+    zoo (package ``vbes_zoo``) must be installed: a one-line ConfigError says so."""
+    zoo.require_shipped("library push-zoo")
     cards = zoo.entries("push")
     if not cards:
-        raise ConfigError(f"library push-zoo: the model zoo has no push policies ({zoo.zoo_dir() / 'push'} is empty)")
+        raise ConfigError(f"library push-zoo: the model zoo has no push policies (searched {zoo.describe()})")
     learned = [
         BehaviorSpec(name, "sb3-policy", {"checkpoint": f"{zoo.PREFIX}push/{name}/policy.zip", "algo": card["algo"]})
         for name, card in cards.items()

@@ -152,7 +152,7 @@ def _cmd_zoo_list(args: argparse.Namespace) -> int:
 
     cards = zoo.entries("push")
     if not cards:
-        print(f"the zoo is empty ({zoo.zoo_dir() / 'push'})")
+        print(f"the zoo is empty (searched: {zoo.describe()})")
     for name, card in cards.items():
         r = card["success_on_training_configurations"]
         print(
@@ -166,7 +166,8 @@ def _cmd_zoo_add(args: argparse.Namespace) -> int:
     from vbes.workflows import zoo
 
     evaluation = Path(args.evaluation) if args.evaluation else None
-    dest = zoo.add(Path(args.run), args.name, seeds=args.seeds, workers=args.workers, evaluation=evaluation)
+    where = Path(args.zoo) if args.zoo else None
+    dest = zoo.add(Path(args.run), args.name, seeds=args.seeds, workers=args.workers, evaluation=evaluation, zoo=where)
     print(f"added: {dest}")
     return 0
 
@@ -322,7 +323,7 @@ def _add_train_push_library(lib_sub: argparse._SubParsersAction) -> None:
     tl.add_argument(
         "--generalist",
         default=None,
-        help="a finished generalist run folder to keep (e.g. src/vbes/zoo/push/generalist) instead of training one",
+        help="a finished generalist run folder to keep (e.g. zoo/push/generalist) instead of training one",
     )
     tl.add_argument(
         "--specialist-config",
@@ -348,8 +349,10 @@ def _add_zoo(lib_sub: argparse._SubParsersAction) -> None:
     zoo = lib_sub.add_parser(
         "zoo",
         help="the model zoo of shipped push policies: list, add a finished run, retrain one",
-        description="Shipped policies live in src/vbes/zoo/push/<name>/ with their config, seed, training "
-        "curve, measured success and retrain command; the library 'push-zoo' holds them all.",
+        description="Shipped policies live in the vbes-zoo data package (zoo/push/<name>/ of the repository) "
+        "with their config, seed, training curve, measured success and retrain command; entries you add go to "
+        "your own zoo ($VBES_CACHE_DIR/zoo, or --zoo), which shadows shipped entries of the same name; the "
+        "library 'push-zoo' holds them all.",
     )
     zoo_sub = zoo.add_subparsers(dest="zoo_cmd", required=True, metavar="ACTION")
     zl = zoo_sub.add_parser("list", help="the entries, their steps and measured success")
@@ -364,6 +367,11 @@ def _add_zoo(lib_sub: argparse._SubParsersAction) -> None:
         default=None,
         help="read the success from this success.csv (vbes library evaluate of the training split, the run "
         "a column of it) instead of measuring again",
+    )
+    za.add_argument(
+        "--zoo",
+        default=None,
+        help="zoo folder to add to (default: your zoo, $VBES_CACHE_DIR/zoo; never the shipped one)",
     )
     za.set_defaults(func=_cmd_zoo_add)
     zr = zoo_sub.add_parser("retrain", help="train an entry's recorded config from scratch")

@@ -5,6 +5,10 @@ judges it: ``config.json`` (the run's full training config, seed included), ``cu
 ``summary.json`` from training, ``card.json`` (the retrain command and the success measured on
 the run's own training configurations, with its episode count and 95% interval) and
 ``policy.zip``. Looking entries up is :mod:`vbes.behaviors.zoo`.
+
+``add`` writes to the user's zoo (``$VBES_CACHE_DIR/zoo``, or ``$VBES_ZOO_DIR``) or a folder it
+is given, never into the shipped zoo nor anywhere under site-packages: a new shipped entry is
+added to a folder and copied into the repository's ``zoo/push/`` by hand (and committed).
 """
 
 from __future__ import annotations
@@ -13,10 +17,11 @@ import io
 import json
 import shutil
 import subprocess
+import sysconfig
 from pathlib import Path
 from typing import Any
 
-from vbes.behaviors.zoo import FILES, SHIPPED, entries, zoo_dir
+from vbes.behaviors.zoo import FILES, PREFIX, describe, entries, resolve, shipped_dir, zoo_dir
 from vbes.config import ConfigError, from_dict, read_json, to_dict
 from vbes.files import atomic_write_bytes
 from vbes.stats import Rate
@@ -64,20 +69,24 @@ def add(
     workers: int = 2,
     task: str = "push",
     evaluation: Path | None = None,
+    zoo: Path | None = None,
 ) -> Path:
     """Copy a finished training run into the zoo with its card; returns the entry folder. Its
     success is measured now (``seeds`` episodes per configuration of its subset), or read from
-    ``evaluation`` (a success.csv of the training split that has the run as a column)."""
+    ``evaluation`` (a success.csv of the training split that has the run as a column). The
+    entry goes to ``zoo`` if given, else to :func:`~vbes.behaviors.zoo.zoo_dir` (the user's
+    zoo); a folder inside the shipped zoo or site-packages is refused."""
     run_dir = Path(run_dir)
     missing = [f for f in FILES if not (run_dir / f).is_file()]
     if missing:
         raise ConfigError(f"{run_dir}: not a finished vbes train-push run (missing {', '.join(missing)})")
+    root = writable_zoo(Path(zoo) if zoo is not None else zoo_dir())
     if evaluation is not None:
         rate, config, seeds = success_from_evaluation(Path(evaluation), run_dir)
     else:
         rate, config = measure_success(run_dir, seeds, workers)
     name = name or config["name"]
-    dest = zoo_dir() / task / name
+    dest = root / task / name
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
@@ -103,18 +112,36 @@ def add(
     return dest
 
 
+def writable_zoo(folder: Path) -> Path:
+    """``folder`` if ``zoo add`` may write there: not inside the shipped zoo nor site-packages."""
+    here = folder.expanduser().resolve()
+    shipped = shipped_dir()
+    forbidden = [("the shipped zoo", shipped)] if shipped is not None else []
+    forbidden += [("site-packages", Path(sysconfig.get_path(k))) for k in ("purelib", "platlib")]
+    for what, place in forbidden:
+        if here == place.resolve() or place.resolve() in here.parents:
+            raise ConfigError(
+                f"zoo add: {folder} is inside {what} ({place}); add to the user's zoo ({zoo_dir()}) "
+                "or a folder of yours (--zoo), and copy an entry to ship into the repository's zoo/push/"
+            )
+    return folder
+
+
 def retrain_command(name: str, task: str = "push") -> str:
     return f"vbes library zoo retrain {name} --out runs/zoo-retrain"
 
 
-def retrain(name: str, out: str, task: str = "push") -> dict[str, Any]:
-    """Train a zoo entry's config from scratch into ``out`` (its warm start, if any, must exist)."""
+def retrain(name: str, out: str, task: str = "push", zoo: Path | None = None) -> dict[str, Any]:
+    """Train a zoo entry's config from scratch into ``out`` (its warm start, if any, must exist);
+    the entry is looked up as ``zoo:`` paths are (user's zoo, then shipped), or in ``zoo``."""
     from vbes.workflows.push_training import PushTrainConfig, train_push
 
-    folder = zoo_dir() / task / name
+    known, where = (_names(Path(zoo) / task), str(zoo)) if zoo is not None else (list(entries(task)), describe())
+    if name not in known:
+        raise ConfigError(f"zoo: no entry {name!r} (known: {', '.join(known) or 'none'}; searched {where})")
+    folder = Path(zoo) / task / name if zoo is not None else resolve(f"{PREFIX}{task}/{name}")
     if not (folder / "config.json").is_file():
-        known = ", ".join(entries(task)) or "none"
-        raise ConfigError(f"zoo: no entry {name!r} (known: {known})")
+        raise ConfigError(f"zoo: entry {name!r} has no config.json ({folder})")
     data = read_json(folder / "config.json")
     data["out"] = out
     if data.get("warm_start"):  # specialists start from the generalist retrained beside them
@@ -125,9 +152,14 @@ def retrain(name: str, out: str, task: str = "push") -> dict[str, Any]:
     return train_push(config)
 
 
+def _names(root: Path) -> list[str]:
+    return sorted(d.name for d in root.iterdir() if (d / "card.json").is_file()) if root.is_dir() else []
+
+
 def _commit() -> str | None:
     try:
-        res = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=SHIPPED.parent)
+        here = Path(__file__).resolve().parents[1]
+        res = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=here)
     except OSError:
         return None
     return res.stdout.strip() or None
