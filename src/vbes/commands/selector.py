@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from vbes.commands.flags import ConfigFlags, Flag
 from vbes.config import ConfigError
 
 VIEW_KEYS = ("rgb", "depth", "intrinsics", "world_T_cam")
@@ -25,40 +26,38 @@ def _threads(args: argparse.Namespace) -> None:
         torch.set_num_threads(args.threads)
 
 
-def _train_config(args: argparse.Namespace):
-    from vbes.config import deep_merge, from_dict, read_json, to_dict
-    from vbes.selector.config import TrainConfig, preset
+#: The TrainConfig fields ``vbes train selector`` sets by flag (name, type, help and the presets'
+#: defaults from the config; :mod:`vbes.commands.flags`).
+TRAIN_FLAGS = ConfigFlags(
+    "vbes.selector.config:TrainConfig",
+    [
+        "mode",
+        "model.features",
+        "steps",
+        "batch_size",
+        Flag("time_limit_min", name="time-limit"),
+        "val_every",
+        "lr_schedule",
+        "ema_decay",
+        Flag("swa_from", none="0"),
+        "crop_jitter",
+        Flag("loss.choice", name="choice-loss"),
+        "mirror",
+        "turn",
+        "sample",
+        "choice_margin",
+        "seed",
+        "device",
+    ],
+    presets="vbes.selector.config:PRESETS",
+)
 
-    base = to_dict(preset(args.preset))
-    if args.config:
-        base = deep_merge(base, read_json(args.config))
-    flags = {
-        "steps": args.steps,
-        "mode": args.mode,
-        "batch_size": args.batch_size,
-        "time_limit_min": args.time_limit,
-        "lr_schedule": args.lr_schedule,
-        "ema_decay": args.ema_decay,
-        "swa_from": args.swa_from,
-        "crop_jitter": args.crop_jitter,
-        "mirror": args.mirror,
-        "turn": args.turn,
-        "sample": args.sample,
-        "choice_margin": args.choice_margin,
-        "val_every": args.val_every,
-        "seed": args.seed,
-        "device": args.device,
-    }
-    merged = deep_merge(base, {k: v for k, v in flags.items() if v is not None})
-    if args.swa_from == 0:
-        merged["swa_from"] = None
-    if args.choice_loss is not None:
-        merged = deep_merge(merged, {"loss": {"choice": args.choice_loss}})
-    if getattr(args, "features", None):
-        merged = deep_merge(merged, {"model": {"features": args.features}})
-    config = from_dict(TrainConfig, merged, "train")
-    config.validate()
-    return config
+
+def _train_config(args: argparse.Namespace):
+    """The TrainConfig of a ``vbes train selector`` command line: --preset, --config, the flags."""
+    from vbes.selector.config import preset
+
+    return TRAIN_FLAGS.build(args, preset(args.preset), args.config, "train")
 
 
 def claim_out(out: Path, kind: str, overwrite: bool, recognise: Any, inputs: list[str | None]) -> Path:
@@ -306,91 +305,8 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         "default: --data's test scenes, else a held-out share of its objects",
     )
     _run_folder_options(tr)
-    tr.add_argument(
-        "--mode",
-        choices=["joint", "pretrain", "keys"],
-        default=None,
-        help="joint: all losses (default); pretrain: self-supervised only, no labels; keys: frozen features",
-    )
-    tr.add_argument(
-        "--features",
-        choices=["grid3d", "crops2d"],
-        default=None,
-        help="grid3d: GRNN 3D features (default); crops2d: a 2D CNN on per-view crops around the projected box "
-        "centre (Table 1's 2D-feature ablation; mode joint, labels only)",
-    )
     tr.add_argument("--init", default=None, help="warm-start from this checkpoint (new behaviors get new keys)")
-    tr.add_argument("--steps", type=int, default=None, help="training steps in all (default: the preset's)")
-    tr.add_argument("--batch-size", type=int, default=None, help="scenes per step (default: the preset's)")
-    tr.add_argument(
-        "--time-limit",
-        type=float,
-        default=None,
-        help="stop after this many minutes of training, validations included (default: the preset's; "
-        "small: 30, which stops a 6,000-step run near step 4,800-5,500 on 2 cores)",
-    )
-    tr.add_argument("--val-every", type=int, default=None, help="steps between validations")
-    tr.add_argument(
-        "--lr-schedule",
-        choices=["constant", "cosine"],
-        default=None,
-        help="constant: the preset's lr throughout; cosine: decayed to 0 at --steps (default: the preset's)",
-    )
-    tr.add_argument(
-        "--ema-decay",
-        type=float,
-        default=None,
-        help="validate and keep best.pt on a moving average of the weights with this decay per step, "
-        "e.g. 0.999 (default: the preset's)",
-    )
-    tr.add_argument(
-        "--swa-from",
-        type=int,
-        default=None,
-        help="from this step on, validate and keep best.pt on the mean of the weights at every "
-        "validation since (stochastic weight averaging); 0: off (default: the preset's)",
-    )
-    tr.add_argument(
-        "--crop-jitter",
-        type=float,
-        default=None,
-        help="std in metres of noise on each training crop centre, so the keys tolerate detected boxes "
-        "(default: the preset's)",
-    )
-    tr.add_argument(
-        "--choice-loss",
-        type=float,
-        default=None,
-        help="weight of the choice loss: -log of the softmax mass on the behaviors that succeeded, so "
-        "the top-scored one is a success (default: the preset's)",
-    )
-    tr.add_argument(
-        "--mirror",
-        choices=["off", "on", "auto"],
-        default=None,
-        help="on: mirror half the training scenes through the table's x-z plane, with the labels of "
-        "each behavior's mirror image (refused where the library has none); auto: on where it has "
-        "them (default: the preset's; small: auto)",
-    )
-    tr.add_argument(
-        "--turn",
-        choices=["off", "on", "auto"],
-        default=None,
-        help="on: turn each training scene by 0-3 quarter turns about its object's vertical axis, "
-        "with the labels of each behavior's turned image, masked where there is none (refused "
-        "where no behavior has one); auto: on where some do (default: the preset's; off)",
-    )
-    tr.add_argument(
-        "--sample",
-        choices=["scenes", "objects"],
-        default=None,
-        help="scenes: draw every training scene equally often; objects: every training object "
-        "equally often, then one of its scenes, so objects with fewer scenes weigh as much "
-        "(default: the preset's; scenes)",
-    )
-    _choice_margin_option(tr, "the preset's")
-    tr.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
-    tr.add_argument("--device", default=None, help="cpu or cuda[:N] (default: the preset's; paper: cuda)")
+    TRAIN_FLAGS.add_to(tr)
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     _threads_option(tr)
     tr.set_defaults(func=_cmd_train_selector)

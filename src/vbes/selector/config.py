@@ -119,6 +119,7 @@ class TrainConfig:
     target_views: int = 8
     """Views per sample whose point clouds make the occupancy target (all loaded ones at most)."""
     batch_size: int = 2
+    """Scenes per training step."""
     lr: float = 1e-3
     lr_schedule: Literal["constant", "cosine"] = "constant"
     """constant: ``lr`` throughout (the authors'); cosine: from ``lr`` down to 0 at ``steps``."""
@@ -152,8 +153,10 @@ class TrainConfig:
     collected with fewer scenes (another catalogue seed, another machine) weighs as much as
     the others."""
     steps: int = 3000
+    """Training steps in all (a resumed run goes on to this many)."""
     time_limit_min: float | None = None
-    """Stop (checkpointed, resumable) once training has run this long."""
+    """Stop (checkpointed, resumable) once training, validations included, has run this many
+    minutes; None: no limit."""
     val_every: int = 250
     """Steps between validations on the held-out objects."""
     val_scenes: int | None = None
@@ -170,6 +173,9 @@ class TrainConfig:
     checkpoint_every: int = 250
     log_every: int = 10
     seed: int = 0
+    """Seed of the initial weights, of each step's batch, of the views drawn per scene, of the
+    held-out share of objects where the data has no split of its own, and of the scenes of
+    ``sim:`` data."""
     device: str = "cpu"
     """Where the network runs: cpu, cuda, cuda:1, ..."""
 
