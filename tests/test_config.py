@@ -47,3 +47,12 @@ def test_from_dict_errors_name_the_field(data, message):
 
 def test_deep_merge_merges_nested():
     assert deep_merge({"a": {"x": 1, "y": 2}, "b": 1}, {"a": {"y": 3}}, {"b": 2}) == {"a": {"x": 1, "y": 3}, "b": 2}
+
+
+def test_read_json_refuses_bytes_that_are_not_text(tmp_path):
+    from vbes.config import read_json
+
+    path = tmp_path / "binary.json"
+    path.write_bytes(b'{"a": 1, "b": "\xff\xfe"}')
+    with pytest.raises(ConfigError, match=r"binary.json: not UTF-8 text \(byte 15\); expected a JSON file"):
+        read_json(path)

@@ -442,13 +442,18 @@ def test_grasp_collection_with_the_default_rig(files, tmp_path):
     assert item["box_center"][2] > 0.4 and np.all(item["box_half_extents"] > 0)
 
 
-def test_selector_validates_on_a_second_store_of_the_same_library_only(tmp_path, files, ref):
+def test_selector_validates_on_a_second_store_of_the_same_library_only(tmp_path, files, ref, config):
     from vbes.selector.data import open_data
 
     other = tmp_path / "other"
     collect(_config_with(files["push2"]), other, workers=1, progress=False)
-    splits = open_data(str(ref), views=2, val_spec=str(ref))
-    assert len(splits.train) == len(splits.val) == 12 and splits.behaviors == SceneDataset(ref).behaviors
+    second = tmp_path / "second"  # the same library, other scenes
+    collect(replace(config, seed=1, max_configurations=1), second, workers=1, progress=False)
+    splits = open_data(str(ref), views=2, val_spec=str(second))
+    assert len(splits.train) == 12 and len(splits.val) == len(SceneDataset(second))
+    assert splits.behaviors == SceneDataset(ref).behaviors
+    with pytest.raises(ConfigError, match=r"--val-data .*: the same collection plan as --data .* training scenes"):
+        open_data(str(ref), views=2, val_spec=str(ref))
     with pytest.raises(ConfigError, match=r"--val-data .*other: library 'push-2' \(2 behaviors\) differs"):
         open_data(str(ref), views=2, val_spec=str(other))
     with pytest.raises(ConfigError, match=r"--val-data .*nowhere: no such scene store"):

@@ -142,8 +142,6 @@ def test_every_fault_is_found_refused_and_repaired(clean, config, tmp_path, caps
         cases = []
         for name, scene, path in kinds:
             label = f"{name}/zarr.json" if path.name == "zarr.json" else name
-            if fault == "alter" and path.name == "zarr.json":
-                continue  # a changed byte in JSON may still be valid JSON of the same meaning
             one = tmp_path / fault / "one" / "store"
             shutil.rmtree(one.parent, ignore_errors=True)
             shutil.copytree(clean, one)
@@ -311,3 +309,67 @@ def test_bench_store_times_checked_against_unchecked_reads(clean):
     assert all(c.baseline > 0 and c.candidate > 0 for c in b.comparisons)
     text = format_results(b)
     assert "item (3 views)" in text and "MB/s" in text and text.count("x\n") == 2
+
+
+def test_metadata_altered_but_valid_json_is_found_and_rebuilt(clean, config, tmp_path, capsys):
+    """Another byte order or dtype in an array's zarr.json would read as garbage: it is checked
+    against the size and hash the store recorded at creation, refused and rebuilt."""
+    out = tmp_path / "store"
+    shutil.copytree(clean, out)
+    meta = out / "scenes" / "box_center" / "zarr.json"
+    text = meta.read_text()
+    assert '"little"' in text
+    meta.write_text(text.replace('"little"', '"big"'))
+    found, _ = SceneStore.open(out, check=False).verify()
+    assert [str(d) for d in found] == [
+        "scenes/box_center: array metadata (zarr.json) is altered "
+        "(it differs from the layout the store was created with)"
+    ]
+    with pytest.raises(ConfigError, match="scenes/box_center: array metadata"):
+        SceneDataset(out)
+    report = collect(config, out, workers=1, progress=False)
+    assert report.repaired and report.new_scenes == 0
+    assert _files(out) == _files(clean)
+
+
+def test_a_header_without_its_fields_is_one_line(clean, tmp_path):
+    out = tmp_path / "store"
+    shutil.copytree(clean, out)
+    (out / "zarr.json").write_text(json.dumps({"attributes": {"vbes_data": {"schema_version": 2}}}))
+    with pytest.raises(ConfigError, match=r"zarr.json: the vbes_data header lacks collect, catalogue, library, env"):
+        info(out)
+
+
+def test_file_outputs_never_replace_a_store_header_or_other_files(clean, tmp_path, capsys):
+    out = tmp_path / "store"
+    shutil.copytree(clean, out)
+    before = _files(out)
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine")
+    cases = [
+        (["data", "show", str(out), "--scene", "0", "--out", str(out / "zarr.json")], "inside the data store"),
+        (["data", "show", str(out), "--scene", "0", "--out", str(notes)], "a .txt file is there"),
+        (["data", "show", str(out), "--scene", "0", "--out", str(tmp_path)], "is a folder"),
+        (["data", "show", str(out), "--scene", "0", "--columns", "0"], "--columns: expected views per row >= 1"),
+        (["library", "show", "push-scripted", "--save", str(out / "zarr.json")], "inside the data store"),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and message in err, (argv, err)
+    assert _files(out) == before and notes.read_text() == "mine"
+    assert main(["data", "show", str(out), "--scene", "0", "--out", str(tmp_path / "scene.png")]) == 0
+    assert main(["data", "show", str(out), "--scene", "1", "--out", str(tmp_path / "scene.png")]) == 0  # its own kind
+
+
+def test_ctrl_c_is_one_line_and_status_130(monkeypatch, capsys):
+    import vbes.commands.data as data_commands
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(data_commands, "_cmd_data_info", interrupted)
+    assert main(["data", "info", "anywhere"]) == 130
+    assert capsys.readouterr().err == "vbes: data info: interrupted\n"
+    with pytest.raises(KeyboardInterrupt):
+        main(["--debug", "data", "info", "anywhere"])

@@ -44,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command: a ConfigError prints one line and gives status 2, an OSError one line
-    and 1, a closed stdout (``vbes ... | head``) ends quietly with 1; ``--debug`` raises them."""
+    and 1, a closed stdout (``vbes ... | head``) ends quietly with 1, Ctrl-C one line and 130;
+    ``--debug`` raises them."""
     parser = build_parser()
     args = None
     try:
@@ -59,8 +60,13 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         if getattr(args, "debug", False):
             raise
-        print(f"vbes: error: {err}", file=sys.stderr)
+        print("vbes: error: " + " ".join(str(err).splitlines()), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: what was written is whole (atomic writes), say so in one line
+        if getattr(args, "debug", False):
+            raise
+        print(f"vbes: {' '.join(errors.command_words(parser, args))}: interrupted", file=sys.stderr)
+        return 130
     except Exception as err:
         os_err = errors.os_error(err)
         if os_err is None or getattr(args, "debug", False):

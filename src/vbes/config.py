@@ -128,6 +128,8 @@ def read_json(path: Any, missing: str = "no such file") -> Any:
         raise ConfigError(f"{path}: {missing}") from None
     except OSError as err:
         raise ConfigError(f"{path}: unreadable ({err.strerror})") from None
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {err.start}); expected a JSON file") from None
     except json.JSONDecodeError as err:
         raise ConfigError(f"{path}: invalid JSON ({err.msg} at line {err.lineno})") from None
 

@@ -95,8 +95,12 @@ def _cmd_data_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_data_show(args: argparse.Namespace) -> int:
+    from vbes.commands.guards import claim_file
     from vbes.data.inspect import show
 
+    if args.columns < 1:
+        raise ConfigError(f"--columns: expected views per row >= 1, got {args.columns}")
+    claim_file(args.out, "--out", ".png", "PNG")
     out = show(args.path, args.scene, args.out, columns=args.columns, depth=args.depth)
     print(f"scene {args.scene}: {out}")
     return 0

@@ -33,3 +33,24 @@ def mark_out(out: str | Path, kind: str) -> None:
 
     Path(out).mkdir(parents=True, exist_ok=True)
     mark_folder(Path(out), kind)
+
+
+def claim_file(path: str | Path, flag: str, suffix: str, what: str) -> Path:
+    """Refuse (one line, status 2) a file output that would land inside a data store, on a
+    folder, or over a file of another kind (``what`` files end in ``suffix``): a PNG never
+    replaces a user's notes, a JSON figure file never a store's header."""
+    from vbes.config import ConfigError
+    from vbes.files import output_kind
+
+    path = Path(path)
+    for folder in path.absolute().parents:
+        if output_kind(folder) == "data store":
+            raise ConfigError(f"{flag} {path}: inside the data store {folder}; write it elsewhere")
+    if path.is_dir():
+        raise ConfigError(f"{flag} {path}: is a folder, expected a {what} file path")
+    if path.exists() and path.suffix.lower() != suffix:
+        raise ConfigError(
+            f"{flag} {path}: a {path.suffix or 'suffix-less'} file is there and this writes a {what} ({suffix}); "
+            f"choose a {suffix} path"
+        )
+    return path

@@ -8,7 +8,7 @@ import argparse
 import json
 from pathlib import Path
 
-from vbes.commands.guards import claim_out, mark_out, visible
+from vbes.commands.guards import claim_file, claim_out, mark_out, visible
 from vbes.files import OVERWRITE_HELP
 
 #: The kinds of output folders these commands write (see vbes.files.claim_folder).
@@ -50,6 +50,8 @@ def _cmd_library_mirror_check(args: argparse.Namespace) -> int:
     from vbes.workflows.mirror_check import check_mirror
 
     spec = library_spec(args.library)
+    if args.json:
+        claim_file(args.json, "--json", ".json", "JSON")
     check = check_mirror(spec, args.catalogue, args.split, args.configurations, args.workers, args.turn)
     summary = check.summary()
     print(
@@ -85,6 +87,8 @@ def _cmd_library_show(args: argparse.Namespace) -> int:
         print("behavior kinds: " + ", ".join(f"{k} ({c.task})" for k, c in sorted(kinds().items())))
         return 0
     spec = library_spec(args.library)
+    if args.save:
+        claim_file(args.save, "--save", ".json", "JSON library spec")
     for b in build_library(spec):
         print(f"{b.name:<22} {b.kind:<14} {b.spec().params}")
     if args.save:

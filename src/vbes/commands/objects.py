@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vbes.commands.guards import claim_out, mark_out, visible
+from vbes.commands.guards import claim_file, claim_out, mark_out, visible
 from vbes.files import OVERWRITE_HELP
 
 #: The kind of output folder ``vbes objects build`` writes (see vbes.files.claim_folder).
@@ -106,6 +106,7 @@ def _cmd_objects_import(args: argparse.Namespace) -> int:
 def _cmd_objects_gallery(args: argparse.Namespace) -> int:
     from vbes.sim.gallery import gallery
 
+    claim_file(args.out, "--out", ".png", "PNG")
     catalogue = _catalogue(args.catalogue, args)
     rows: dict[str, list] = {}
     for name, obj in catalogue.objects.items():

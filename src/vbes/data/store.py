@@ -174,7 +174,31 @@ def _read_header(path: Path) -> dict[str, Any]:
             f"{path}: store schema version {version!r}, this vbes reads version {SCHEMA_VERSION} only; "
             "collect into another folder"
         )
+    lacking = [k for k in _HEADER_FIELDS if k not in header]
+    if lacking:
+        raise ConfigError(
+            f"{path}/zarr.json: the {HEADER_KEY} header lacks {', '.join(lacking[:4])}: not a whole store"
+        )
     return header
+
+
+#: Header entries every reader relies on.
+_HEADER_FIELDS = (
+    "collect",
+    "catalogue",
+    "library",
+    "env",
+    "plan_digest",
+    "behaviors",
+    "objects",
+    "categories",
+    "cameras",
+    "scenes",
+    "trials_per_scene",
+    "views",
+    "height",
+    "width",
+)
 
 
 class SceneStore:
@@ -341,15 +365,16 @@ class SceneStore:
     # ------------------------------------------------------------------ checking
     def _store_wide(self) -> list[Damage]:
         """Damage to what every scene depends on: array metadata, plan arrays (against the
-        header's ``plan_chunks``) and the commit record."""
+        header's ``plan_chunks``, metadata against its ``metadata_files``) and the commit record."""
         out: list[Damage] = []
         recorded = self.header.get("plan_chunks", {})
+        meta = self.header.get("metadata_files", {})
         for group in dict.fromkeys(name.split("/")[0] for name in self.specs):
-            problem = _metadata_problem(self.path / group / "zarr.json")
+            problem = _metadata_problem(self.path / group / "zarr.json", meta.get(f"{group}/zarr.json"))
             if problem:
                 out.append(Damage(None, group, f"group metadata (zarr.json) is {problem}"))
         for spec in self.specs.values():
-            problem = _metadata_problem(self.path / spec.name / "zarr.json")
+            problem = _metadata_problem(self.path / spec.name / "zarr.json", meta.get(f"{spec.name}/zarr.json"))
             if problem:
                 out.append(Damage(None, spec.name, f"array metadata (zarr.json) is {problem}"))
                 continue
@@ -575,25 +600,37 @@ def _template(header: dict[str, Any], plan: list[ScenePlan]) -> dict[str, Any]:
     return files
 
 
-def _plan_chunks(header: dict[str, Any], plan: list[ScenePlan]) -> dict[str, dict[str, list]]:
-    """Size and BLAKE2b (hex) of every chunk file of every plan array but the commit record."""
-    out: dict[str, dict[str, list]] = {}
+def _recorded_files(header: dict[str, Any], plan: list[ScenePlan]) -> dict[str, Any]:
+    """What a new store records of its fixed files: ``plan_chunks`` (size and BLAKE2b, hex, of
+    every chunk file of every plan array but the commit record) and ``metadata_files`` (the same
+    of every group and array zarr.json but the root's, which holds the header itself)."""
+    chunks: dict[str, dict[str, list]] = {}
+    meta: dict[str, list] = {}
     for key, buf in sorted(_template(header, plan).items()):
         name, _, file = key.rpartition("/")
-        if file == "zarr.json" or name == COMMITTED or not name:
-            continue
         data = buf.to_bytes()
-        out.setdefault(name, {})[file] = [len(data), f"{chunk_digest(data):016x}"]
-    return out
+        entry = [len(data), f"{chunk_digest(data):016x}"]
+        if file == "zarr.json" and name:
+            meta[key] = entry
+        elif file != "zarr.json" and name and name != COMMITTED:
+            chunks.setdefault(name, {})[file] = entry
+    return {"plan_chunks": chunks, "metadata_files": meta}
 
 
-def _metadata_problem(path: Path) -> str | None:
-    """'missing' or 'unreadable' for a zarr.json that is not there or not JSON, else None."""
+def _metadata_problem(path: Path, recorded: list | None = None) -> str | None:
+    """What is wrong with a group's or array's zarr.json (missing, not JSON, or, against its
+    ``recorded`` size and hash, altered: another dtype or byte order would read as garbage)."""
     try:
-        json.loads(path.read_bytes())
+        data = path.read_bytes()
     except FileNotFoundError:
         return "missing"
-    except (OSError, ValueError):
+    except OSError as err:
+        return f"unreadable ({err.strerror})"
+    if recorded is not None and (len(data) != recorded[0] or chunk_digest(data) != int(recorded[1], 16)):
+        return "altered (it differs from the layout the store was created with)"
+    try:
+        json.loads(data)
+    except ValueError:
         return "unreadable"
     return None
 
@@ -628,7 +665,7 @@ def _create(path: Path, header: dict[str, Any], plan: list[ScenePlan]) -> None:
         if not (pid.isdigit() and _alive(int(pid))):
             shutil.rmtree(stale, ignore_errors=True)
     tmp = path.parent / f".{path.name}.creating-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    header = {**header, "plan_chunks": _plan_chunks(header, plan)}
+    header = {**header, **_recorded_files(header, plan)}
     try:
         _build(str(tmp), header, plan)
         with contextlib.suppress(FileNotFoundError):

@@ -272,6 +272,14 @@ def open_data(
     train = _stores(spec, "--data")
     if val_spec is not None:
         val = _stores(val_spec, "--val-data", like=train[0])
+        trained = {str(t.header.get("plan_digest")): t.path for t in train}
+        for v in val:  # validating on the training scenes would inflate every figure
+            same = trained.get(str(v.header.get("plan_digest")))
+            if same is not None:
+                raise ConfigError(
+                    f"--val-data {v.path}: the same collection plan as --data {same} "
+                    "(it would validate on the training scenes); collect the validation scenes apart"
+                )
         count = min(views, *(int(s.header["views"]) for s in train + val))
         return _splits(_datasets(train, None, count, seed), _datasets(val, None, count, seed + 1), train[0])
     count = min(views, *(int(s.header["views"]) for s in train))
