@@ -373,3 +373,19 @@ def test_ctrl_c_is_one_line_and_status_130(monkeypatch, capsys):
     assert capsys.readouterr().err == "vbes: data info: interrupted\n"
     with pytest.raises(KeyboardInterrupt):
         main(["--debug", "data", "info", "anywhere"])
+
+
+def test_a_store_path_under_a_file_or_at_the_working_folder_is_one_line(tmp_path, monkeypatch):
+    from vbes.data.store import _store_path
+
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "empty")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError, match=r"afile/S: .*afile is a file, not a folder"):
+        _store_path(Path("afile/S"))
+    for where in (".", str(tmp_path.parent)):
+        with pytest.raises(ConfigError, match="is the working folder"):
+            _store_path(Path(where))
+    assert _store_path(Path("link")) == (tmp_path / "empty").resolve()  # a link to an empty folder is its target
+    assert _store_path(Path("new/store")) == (tmp_path / "new" / "store").resolve()

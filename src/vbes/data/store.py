@@ -242,7 +242,7 @@ class SceneStore:
     ) -> SceneStore:
         """Create the store for ``header`` and ``plan`` or reopen it (it must match), take
         its lock, drop leftovers of a killed writer and log ``session`` in the header."""
-        path = Path(path)
+        path = _store_path(Path(path))
         if not (path / "zarr.json").exists():
             if path.exists() and (not path.is_dir() or any(path.iterdir())):
                 raise ConfigError(f"{path}: exists and is not a vbes data store; collect into another folder")
@@ -518,6 +518,19 @@ class SceneStore:
 
     def _write_header(self) -> None:
         zarr.open_group(str(self.path), mode="r+").attrs.update({HEADER_KEY: self.header})
+
+
+def _store_path(path: Path) -> Path:
+    """Where a collection writes ``path`` (a symlink: its target), refusing one line for a path
+    under a file, or the working folder (or one above it), which a new store would replace."""
+    for parent in path.absolute().parents:
+        if parent.exists() and not parent.is_dir():
+            raise ConfigError(f"{path}: {parent} is a file, not a folder")
+    real = path.resolve()
+    cwd = Path.cwd().resolve()
+    if real == cwd or real in cwd.parents:
+        raise ConfigError(f"{path}: is the working folder (or above it); collect into a new folder")
+    return real
 
 
 def _fsync(path: Path) -> None:
