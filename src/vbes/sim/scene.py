@@ -108,6 +108,16 @@ class SceneModel:
 def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneModel:
     """Compose and compile the scene for one object (already scaled) and one camera rig."""
     spec = _robot_spec(fetch_asset_dir())
+    _set_options(spec, config, rig)
+    _add_robot(spec, config)
+    _add_table(spec, config)
+    _add_object_slot(spec, config, obj)
+    _add_cameras(spec, config, rig)
+    return _index(spec.compile(), config, obj, rig)
+
+
+def _set_options(spec: mujoco.MjSpec, config: SceneConfig, rig: CameraRig) -> None:
+    """Physics and rendering options: solver settings, offscreen size, lighting, clip planes."""
     spec.option.timestep = config.timestep
     spec.option.noslip_iterations = config.noslip_iterations
     spec.option.impratio = config.impratio
@@ -123,8 +133,10 @@ def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneM
     spec.stat.extent = 2.0  # fixes near/far clip planes (znear 2 cm) independently of the object
     spec.stat.center = [*config.table_center_xy, config.table_height]
 
-    # Robot: stand the base where gymnasium's Fetch tasks put it, drop the (immovable) base
-    # slides, and weld the gripper to the mocap body with identity relative pose.
+
+def _add_robot(spec: mujoco.MjSpec, config: SceneConfig) -> None:
+    """Stand the base where gymnasium's Fetch tasks put it, drop the (immovable) base
+    slides, weld the gripper to the mocap body with identity relative pose, add the fingers."""
     base = spec.body("robot0:base_link")
     base.pos = [config.robot_base_xy[0], config.robot_base_xy[1], 0.0]
     for name in ("robot0:slide0", "robot0:slide1", "robot0:slide2"):
@@ -143,6 +155,9 @@ def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneM
             ctrlrange=[0.0, FINGER_RANGE],
         ).set_to_position(kp=config.finger_kp)
 
+
+def _add_table(spec: mujoco.MjSpec, config: SceneConfig) -> None:
+    """The floor, the table, a shadow-free sun and the goal marker no rig camera sees."""
     world = spec.worldbody
     world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3.0, 3.0, 0.1], rgba=[0.25, 0.25, 0.27, 1])
     table = world.add_body(name="table", pos=[*config.table_center_xy, config.table_height / 2])
@@ -170,8 +185,11 @@ def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneM
         group=HIDDEN_GROUP,
     )
 
-    # Object slot: free body, rendered visual mesh, hidden convex pieces that collide, and
-    # an explicit inertial so every object has the configured mass.
+
+def _add_object_slot(spec: mujoco.MjSpec, config: SceneConfig, obj: ObjectModel) -> None:
+    """Object slot: free body, rendered visual mesh, hidden convex pieces that collide, and
+    an explicit inertial so every object has the configured mass."""
+    world = spec.worldbody
     spec.add_mesh(name="object_visual", uservert=obj.vertices.ravel(), userface=obj.faces.ravel())
     spec.mesh("object_visual").inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
     body = world.add_body(name="object", pos=config.table_top_center + [0, 0, 0.01])
@@ -210,6 +228,10 @@ def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneM
             mass=0.0,
         )
 
+
+def _add_cameras(spec: mujoco.MjSpec, config: SceneConfig, rig: CameraRig) -> None:
+    """The rig's cameras (OpenCV poses converted to MuJoCo's) and the overview camera."""
+    world = spec.worldbody
     for cam in rig.cameras:
         world.add_camera(
             name=cam.name,
@@ -221,7 +243,9 @@ def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneM
     overview = geometry.look_at(eye, config.table_top_center + [0, 0, 0.08])
     world.add_camera(name="overview", pos=eye, quat=geometry.opencv_to_mujoco_quat(overview), fovy=45.0)
 
-    model = spec.compile()
+
+def _index(model: mujoco.MjModel, config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneModel:
+    """The compiled model with the ids the env needs (a missing name is a RuntimeError)."""
 
     def mid(kind: mujoco.mjtObj, name: str) -> int:
         idx = mujoco.mj_name2id(model, kind, name)
