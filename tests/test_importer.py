@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -286,3 +287,87 @@ def test_units_auto_says_what_it_took(tmp_path, capsys):
     assert (entry["units"], entry["units_auto"]) == ("mm", False)
     assert _import(src, tmp_path / "metres", "--units", "m") == 1  # a real 100 m cube is absurd
     assert "absurd size 100 m" in capsys.readouterr().out
+
+
+def _error(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("vbes: error: ") and "\n" not in err, err
+    return err
+
+
+def test_reimport_refuses_a_set_holding_what_an_import_does_not_write(box_dir, tmp_path, capsys):
+    out = tmp_path / "imp"
+    assert _import(box_dir, out) == 0
+    capsys.readouterr()
+    (out / "sources" / "box").mkdir(parents=True)
+    (out / "sources" / "box" / "b1.stl").write_bytes((box_dir / "brick.stl").read_bytes())
+    (out / "NOTES.md").write_text("n\n")
+    before = _tree(out)
+    # its own sources inside it: never, even with --overwrite
+    for extra in ([], ["--overwrite"]):
+        assert _import(out / "sources", out, *extra) == 2
+        assert f"--out {out}: holds the input {out / 'sources'}" in _error(capsys)
+    # other files beside the set: refused naming the first, unless --overwrite
+    assert _import(box_dir, out) == 2
+    err = _error(capsys)
+    assert f"--out {out}: holds NOTES.md, which an import does not write" in err and "--overwrite" in err
+    (out / "NOTES.md").unlink()
+    assert _import(box_dir, out) == 2
+    assert "holds sources, which" in _error(capsys)
+    (out / "NOTES.md").write_text("n\n")
+    assert _tree(out) == before
+    shutil.rmtree(out / "sources")
+    (out / "NOTES.md").unlink()
+    (out / "objects" / "mine.txt").write_text("mine")
+    assert _import(box_dir, out) == 2
+    assert "holds objects/mine.txt, which" in _error(capsys)
+    assert (out / "objects" / "mine.txt").read_text() == "mine"
+    assert _import(box_dir, out, "--overwrite") == 0
+    assert sorted(_tree(out)) == [KIND_MARKER, "manifest.json", "objects", "objects/misc-brick.npz"]
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_out_overlapping_the_source_or_the_working_folder_is_always_refused(tmp_path, capsys, monkeypatch):
+    top = tmp_path / "m"
+    (top / "meshes").mkdir(parents=True)
+    trimesh.creation.box(extents=(0.1, 0.06, 0.04)).export(top / "meshes" / "brick.stl")
+    link = tmp_path / "link"
+    link.symlink_to(top / "meshes")
+    before = _tree(tmp_path)
+    src = top / "meshes"
+    cases = [
+        (src, top, f"--out {top}: holds the input {src}"),
+        (src, src, f"--out {src}: is the input {src}"),
+        (src, src / "set", f"--out {src / 'set'}: lies inside the input {src}"),
+        (src, link, f"--out {link}: is the input {src}"),  # a symlink to it
+        (link, top / "x" / ".." / "meshes", "is the input"),
+    ]
+    for source, out, message in cases:
+        for extra in ([], ["--overwrite"]):
+            assert _import(source, out, *extra) == 2
+            assert message in _error(capsys)
+    monkeypatch.chdir(top)
+    for out, message in (
+        (top, f"--out {top}: is the working folder {top.resolve()}"),
+        (".", f"--out .: is the working folder {top.resolve()}"),
+        ("..", f"--out ..: holds the working folder {top.resolve()}"),
+        ("/", "--out /: holds the working folder"),
+        ("meshes/..", "--out meshes/..: is the working folder"),
+    ):
+        assert _import("meshes", out, "--overwrite") == 2
+        assert message in _error(capsys)
+    assert _tree(tmp_path) == before
+    # relative and dotted --out that is none of those: imported where it names
+    assert _import("meshes", "nope/../sets/../mine") == 0
+    assert [e["name"] for e in read_manifest(top / "mine")] == ["misc-brick"]
+
+
+def test_out_inside_a_data_store_is_refused_even_with_overwrite(box_dir, tmp_path, capsys):
+    store = tmp_path / "store"
+    (store / "obs").mkdir(parents=True)
+    (store / "zarr.json").write_text(json.dumps({"attributes": {"vbes_data": {}}}))
+    before = _tree(store)
+    for out in (store / "obs", store / "new"):
+        assert _import(box_dir, out, "--overwrite") == 2
+        assert f"--out {out}: lies inside the data store {store}" in _error(capsys)
+    assert _tree(store) == before

@@ -179,9 +179,9 @@ def test_out_never_writes_into_a_data_store_or_other_files(stores, tmp_path, cap
     assert f"--out {b}: holds" in err and "imitation run" in err
     # --overwrite never deletes an input of the run
     assert train(a, a, "--overwrite") == 2
-    assert f"holds the input {a}" in error_line(capsys)
+    assert f"is the input {a}" in error_line(capsys)
     assert main(["train", "imitation", "--data", str(a), "--out", str(a), "--overwrite"]) == 2
-    assert f"holds the input {a}" in error_line(capsys)
+    assert f"is the input {a}" in error_line(capsys)
     assert {p: snapshot(p) for p in (a, b)} == before
     # other files: refused, and replaced when asked
     other = tmp_path / "notes"
@@ -193,3 +193,105 @@ def test_out_never_writes_into_a_data_store_or_other_files(stores, tmp_path, cap
     assert train(a, other, "--overwrite") == 0
     assert not (other / "notes.txt").exists() and (other / "best.pt").is_file()
     assert output_kind(other) == "selector run"
+
+
+def test_overwrite_never_deletes_part_of_an_input_or_writes_inside_a_store(stores, tmp_path, capsys, monkeypatch):
+    a, b = stores["a"], stores["b"]
+    before = {p: snapshot(p) for p in (a, b)}
+    imitation = ["train", "imitation", "--data", str(a), "--iterations", "0", "--epochs", "1"]
+    imitation += ["--expert-search", "0", "--no-progress"]
+    # --out inside an input: an array folder of the store, with --overwrite or without
+    for flags in (["--overwrite"], []):
+        assert train(a, a / "trials", *flags) == 2
+        assert f"--out {a / 'trials'}: lies inside the input {a}" in error_line(capsys)
+        assert main([*imitation, "--out", str(a / "scenes"), *flags]) == 2
+        assert f"--out {a / 'scenes'}: lies inside the input {a}" in error_line(capsys)
+    # the same through a symlink, and an --out holding a --val-data store
+    link = tmp_path / "link"
+    link.symlink_to(a)
+    assert train(a, link / "trials", "--overwrite") == 2
+    assert f"--out {link / 'trials'}: lies inside the input" in error_line(capsys)
+    assert train(a, b.parent, "--overwrite", "--val-data", str(b)) == 2
+    assert f"--out {b.parent}: holds the input {a}" in error_line(capsys)
+    # inside a data store that is no input of the run: refused even with --overwrite
+    for out in (b / "trials", b / "new" / "run"):
+        assert train(a, out, "--overwrite") == 2
+        assert f"--out {out}: lies inside the data store {b}" in error_line(capsys)
+    assert main([*imitation, "--out", str(b / "scenes"), "--overwrite"]) == 2
+    assert f"lies inside the data store {b}" in error_line(capsys)
+    assert {p: snapshot(p) for p in (a, b)} == before
+    assert not (b / "new").exists()
+    # an --out holding the --init checkpoint, or the working folder
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "best.pt").write_bytes(b"weights")
+    assert train(a, run, "--overwrite", "--init", str(run / "best.pt")) == 2
+    assert f"--out {run}: holds the input {run / 'best.pt'}" in error_line(capsys)
+    assert (run / "best.pt").read_bytes() == b"weights"
+    here = tmp_path / "here"
+    here.mkdir()
+    (here / "notes.txt").write_text("mine")
+    monkeypatch.chdir(here)
+    for out, how in ((".", "is"), ("..", "holds"), (str(here), "is")):
+        assert train(a, out, "--overwrite") == 2
+        assert f"--out {out}: {how} the working folder {here.resolve()}" in error_line(capsys)
+    assert (here / "notes.txt").read_text() == "mine"
+
+
+def test_a_run_that_lost_its_checkpoint_is_not_restarted_over_its_best(stores, tmp_path, capsys):
+    from vbes.selector.train import train_selector
+
+    a, run = stores["a"], tmp_path / "run"
+    assert train(a, run) == 0
+    capsys.readouterr()
+    (run / "checkpoint.pt").unlink()
+    before = snapshot(run)
+    assert {"best.pt", "history.json", "summary.json"} <= set(before)
+    assert train(a, run, "--steps", "4") == 2
+    message = f"{run} holds a run without its checkpoint.pt: it cannot resume; pass --overwrite"
+    assert message in error_line(capsys)
+    config = preset("tiny")
+    data = open_data(str(a), config.views_per_scene, config.val_fraction, config.seed, False)
+    with pytest.raises(ConfigError, match=r"without its checkpoint\.pt: it cannot resume"):
+        train_selector(config, data, run, progress=False)
+    assert snapshot(run) == before
+    assert train(a, run, "--overwrite") == 0
+    assert load_checkpoint(run / "checkpoint.pt")["step"] == 2
+
+
+def test_pictures_never_write_into_a_store_or_other_files_unasked(stores, tmp_path, capsys):
+    a, run = stores["a"], tmp_path / "run"
+    assert train(a, run) == 0
+    capsys.readouterr()
+    ckpt = str(run / "best.pt")
+    before = snapshot(a)
+
+    def pictures(out: Path, *flags: str) -> int:
+        argv = ["selector", "pictures", ckpt, "--data", str(a), "--split", "train", "--scenes", "1"]
+        return main([*argv, "--threads", "1", "--out", str(out), *flags])
+
+    for out in (a, a / "pictures", a / "scenes"):
+        for flags in ([], ["--overwrite"]):
+            assert pictures(out, *flags) == 2
+            assert f"--out {out}: " in error_line(capsys)
+    assert snapshot(a) == before and not (a / "pictures").exists()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    assert pictures(mine) == 2
+    assert "holds files vbes did not write, not this command's output (selector pictures)" in error_line(capsys)
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    assert pictures(mine, "--overwrite") == 0
+    assert (mine / "notes.txt").read_text() == "mine" and (mine / "scene-0.png").is_file()
+    # a folder of pictures only is taken as such
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "scene-0.png").write_bytes(b"old")
+    assert pictures(old) == 0
+    assert (old / "scene-0.png").read_bytes()[:4] == b"\x89PNG" and [p.name for p in old.iterdir()] == ["scene-0.png"]
+    assert pictures(old) == 0
+    assert pictures(tmp_path / "new" / "pics") == 0 and pictures(tmp_path / "new" / "pics") == 0
+    # --overwrite into a run writes its PNGs and keeps the run's marker (it still resumes)
+    assert pictures(run) == 2
+    assert "(selector run)" in error_line(capsys)
+    assert pictures(run, "--overwrite") == 0 and output_kind(run) == "selector run"

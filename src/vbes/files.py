@@ -56,11 +56,65 @@ def output_kind(path: Path) -> str | None:
         return (Path(path) / MARKER).read_text().strip() or None
     except OSError:
         pass
+    return "data store" if is_data_store(path) else None
+
+
+def is_data_store(path: Path) -> bool:
+    """Whether ``path`` is the root of a vbes data store (a ``zarr.json`` whose attributes hold
+    ``vbes_data``), whatever marker it carries."""
     try:
         meta = json.loads((Path(path) / "zarr.json").read_bytes())
     except (OSError, ValueError):
-        return None
-    return "data store" if isinstance(meta, dict) and "vbes_data" in meta.get("attributes", {}) else None
+        return False
+    return isinstance(meta, dict) and isinstance(meta.get("attributes"), dict) and "vbes_data" in meta["attributes"]
+
+
+def _resolved(path: Path | str) -> Path:
+    """``path`` made absolute, ``.`` and ``..`` and every symlink followed (what it names)."""
+    return Path(path).resolve()
+
+
+def refuse_inside_store(path: Path, flag: str = "--out", itself: bool = False) -> None:
+    """Refuse (one-line ConfigError, whatever ``--overwrite`` says) a ``path`` that lies inside a
+    vbes data store (any ancestor, symlinks followed), or, with ``itself``, that is one."""
+    here = _resolved(path)
+    for folder in [here] if itself else []:
+        if is_data_store(folder):
+            raise ConfigError(f"{flag} {path}: is the data store {folder}; vbes never writes into a data store")
+    for folder in here.parents:
+        if is_data_store(folder):
+            raise ConfigError(
+                f"{flag} {path}: lies inside the data store {folder}; vbes never writes into a data store, "
+                f"choose another {flag}"
+            )
+
+
+def refuse_overlap(out: Path, inputs: list[Path | str | None], flag: str = "--out") -> Path:
+    """Refuse (one-line ConfigError, even with ``--overwrite``) an ``out`` that is one of the
+    ``inputs``, lies inside one or holds one, or that is the working folder or one of its parents
+    (paths resolved, symlinks followed): replacing it would delete what the command reads, or the
+    folder the user stands in. Returns ``out`` resolved."""
+    here = _resolved(out)
+    cwd = _resolved(Path.cwd())
+    if here == cwd or here in cwd.parents:
+        what = "is" if here == cwd else "holds"
+        raise ConfigError(f"{flag} {out}: {what} the working folder {cwd}; choose another {flag}")
+    for name in inputs:
+        if name is None or str(name) == "":
+            continue
+        used = _resolved(name)
+        if used == here:
+            how = "is"
+        elif here in used.parents:
+            how = "holds"
+        elif used in here.parents:
+            how = "lies inside"
+        else:
+            continue
+        raise ConfigError(
+            f"{flag} {out}: {how} the input {name}; choose another {flag} (--overwrite never replaces an input)"
+        )
+    return here
 
 
 def mark_folder(path: Path, kind: str) -> None:
@@ -102,12 +156,24 @@ def claim_folder(
     )
 
 
+def write_path(path: Path) -> Path:
+    """The path a rename onto ``path`` lands on, absolute and with a name to stage beside: ``.``
+    and ``..`` (anywhere) and the parent folder resolved; a symlink at ``path`` itself stays a link
+    (it is what gets replaced). Check the folder there, not ``path``, before replacing it."""
+    path = Path(path)
+    if path.name in ("", ".", ".."):
+        path = _resolved(path)
+    if not path.name:
+        raise ConfigError(f"{path}: the root folder cannot be replaced")
+    return _resolved(path.parent) / path.name
+
+
 @contextlib.contextmanager
 def staging_folder(dest: Path, kind: str) -> Iterator[Path]:
     """A new folder beside ``dest`` to write a whole output into; on success it is marked as
     ``kind`` and renamed over ``dest`` (a previous output is replaced only then), on any error
     it is removed and ``dest`` is left as it was."""
-    dest = Path(dest)
+    dest = write_path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=dest.parent, prefix=f".{dest.name}.staging-"))
     try:
@@ -123,7 +189,7 @@ def staging_folder(dest: Path, kind: str) -> Iterator[Path]:
 def replace_path(new: Path, dest: Path) -> None:
     """Move ``new`` to ``dest``, replacing a file or folder there only once ``new`` is in place
     beside it (two renames on one file system; the old one is removed last)."""
-    new, dest = Path(new), Path(dest)
+    new, dest = Path(new), write_path(dest)
     if not (dest.exists() or dest.is_symlink()):
         os.rename(new, dest)
         return

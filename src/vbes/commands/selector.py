@@ -62,19 +62,16 @@ def _train_config(args: argparse.Namespace):
 
 def claim_out(out: Path, kind: str, overwrite: bool, recognise: Any, inputs: list[str | None]) -> Path:
     """``--out`` checked before a run starts (:func:`vbes.files.claim_folder`): never a folder of
-    other content unless ``overwrite``, and then never one holding the working folder or one of
-    the run's ``inputs`` (paths, several comma-separated in one string)."""
-    from vbes.files import claim_folder
+    other content unless ``overwrite``; and, even then, never one that is, holds or lies inside
+    one of the run's ``inputs`` (paths, several comma-separated in one string) or the working
+    folder (:func:`vbes.files.refuse_overlap`), nor one inside a data store."""
+    from vbes.files import claim_folder, refuse_inside_store, refuse_overlap
 
-    out = claim_folder(Path(out), kind, overwrite=overwrite, recognise=recognise)
-    here = out.resolve()
+    out = Path(out)
     names = [n for spec in inputs for n in (spec or "").split(",") if n and not n.startswith("sim:")]
-    for name in [*names, "."] if overwrite else []:
-        used = Path(name).resolve()
-        if used == here or here in used.parents:
-            what = "the working folder" if name == "." else f"the input {name}"
-            raise ConfigError(f"--out {out}: holds {what}; --overwrite would delete it")
-    return out
+    refuse_overlap(out, names)
+    refuse_inside_store(out)
+    return claim_folder(out, kind, overwrite=overwrite, recognise=recognise)
 
 
 def clear_out(out: Path) -> None:
@@ -89,12 +86,14 @@ def clear_out(out: Path) -> None:
 
 def _cmd_train_selector(args: argparse.Namespace) -> int:
     from vbes.selector.data import open_data
-    from vbes.selector.train import RUN_KIND, is_selector_run, train_selector
+    from vbes.selector.train import RUN_KIND, is_selector_run, refuse_lost_checkpoint, train_selector
 
     _threads(args)
     config = _train_config(args)
     inputs = [args.data, args.val_data, args.init]
     out = claim_out(Path(args.out), RUN_KIND, args.overwrite, is_selector_run, inputs)
+    if not args.overwrite:
+        refuse_lost_checkpoint(out)  # before reading the data (train_selector checks it again)
     data = open_data(
         args.data, config.views_per_scene, config.val_fraction, config.seed, not args.no_progress, args.val_data
     )
@@ -248,10 +247,27 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The kind of output ``vbes selector pictures --out`` holds: a folder of PNGs, known by them
+#: (:func:`_is_pictures`; not marked, so it stays a folder of pictures only).
+PICTURES_KIND = "selector pictures"
+
+
+def _is_pictures(path: Path) -> bool:
+    """Whether a folder holds pictures only: PNG files (hidden entries aside, e.g. partial writes)."""
+    entries = [p for p in Path(path).iterdir() if not p.name.startswith(".")]
+    return bool(entries) and all(p.suffix.lower() == ".png" and p.is_file() for p in entries)
+
+
 def _cmd_selector_pictures(args: argparse.Namespace) -> int:
+    from vbes.files import claim_folder, refuse_inside_store
     from vbes.selector.checkpoint import checkpoint_config, load_checkpoint, load_net
     from vbes.selector.pictures import write_pictures
 
+    out = Path(args.out)
+    refuse_inside_store(out, itself=True)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: is a file, expected a folder for the {PICTURES_KIND}; choose another --out")
+    claim_folder(out, PICTURES_KIND, overwrite=args.overwrite, recognise=_is_pictures)
     _threads(args)
     path = Path(args.checkpoint)
     items, data = _scene_items(args, args.scenes, checkpoint_config(load_checkpoint(path), path).views_per_scene)
@@ -259,7 +275,7 @@ def _cmd_selector_pictures(args: argparse.Namespace) -> int:
     net, config, _ = load_net(path, names, library, digest)
     if not net.has_3d:
         raise ConfigError(f"{path}: a 2D-feature selector has no 3D grid, occupancy or view to picture")
-    for path in write_pictures(net, config, items, Path(args.out)):
+    for path in write_pictures(net, config, items, out):  # unmarked: a folder of PNGs only is known as such
         print(f"picture: {path}")
     return 0
 
@@ -420,7 +436,18 @@ def add_commands(sub: Any) -> Any:
     )
     _scene_options(pic)
     pic.add_argument("--scenes", type=int, default=3, help="how many scenes (default: 3)")
-    pic.add_argument("--out", default="runs/selector/pictures", help="folder for the PNGs")
+    pic.add_argument(
+        "--out",
+        default="runs/selector/pictures",
+        help="folder for the PNGs (scene-N.png): new, empty or one of pictures; never in a data store "
+        "(default: runs/selector/pictures)",
+    )
+    pic.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into --out even if it holds other files or another kind of vbes output; PNGs of the "
+        "same names are replaced, nothing else is removed",
+    )
     pic.set_defaults(func=_cmd_selector_pictures)
     return train_sub
 

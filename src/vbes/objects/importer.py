@@ -25,7 +25,15 @@ import numpy as np
 import trimesh
 
 from vbes.config import ConfigError, read_json, require
-from vbes.files import atomic_write_bytes, claim_folder, staging_folder
+from vbes.files import (
+    MARKER,
+    atomic_write_bytes,
+    claim_folder,
+    refuse_inside_store,
+    refuse_overlap,
+    staging_folder,
+    write_path,
+)
 from vbes.objects.collision import DecompositionConfig, pack_pieces, unpack_pieces
 from vbes.objects.meshes import MAX_SIZE, MIN_SIZE, CheckedMesh, MeshError, check_mesh, load_mesh_file, to_object
 from vbes.objects.model import ObjectModel
@@ -185,6 +193,20 @@ def find_mesh_files(src: Path, root_category: str) -> list[tuple[str, Path]]:
     return found
 
 
+def foreign_entry(folder: Path) -> str | None:
+    """The first entry (relative path) of a previous imported set that an import does not write
+    (anything but manifest.json, the marker and ``objects/*.npz`` files), or None."""
+    for path in sorted(Path(folder).iterdir()):
+        if path.name in ("manifest.json", MARKER) and path.is_file() and not path.is_symlink():
+            continue
+        if path.name != "objects" or path.is_symlink() or not path.is_dir():
+            return path.name
+        for obj in sorted(path.iterdir()):
+            if obj.suffix != ".npz" or obj.is_symlink() or not obj.is_file():
+                return f"objects/{obj.name}"
+    return None
+
+
 class _NothingAcceptedError(Exception):
     """Every mesh was rejected: the staged set is dropped and ``out`` keeps what it held."""
 
@@ -193,17 +215,28 @@ def import_meshes(
     src: Path, out: Path, config: ImportConfig | None = None, validator: Any = None, overwrite: bool = False
 ) -> ImportReport:
     """Import every mesh under ``src`` into the imported set ``out``. A previous imported set
-    there is replaced, anything else only with ``overwrite`` (ConfigError otherwise); when no
-    mesh is accepted nothing is written and ``out`` is left as it was (see ``rejected``)."""
+    there is replaced when it holds nothing but what an import writes, anything else only with
+    ``overwrite`` (ConfigError otherwise); an ``out`` that is, holds or lies inside ``src``, that
+    holds the working folder or lies inside a data store is always refused. When no mesh is
+    accepted nothing is written and ``out`` is left as it was (see ``rejected``)."""
     config = config or ImportConfig()
     config.validate()
     src, out = Path(src), Path(out)
-    claim_folder(out, KIND, overwrite=overwrite, recognise=lambda p: (p / "manifest.json").is_file())
+    refuse_overlap(out, [src])
+    refuse_inside_store(out)
+    dest = write_path(out)  # what the set replaces: checked as such (``a/../b`` is ``b``)
+    claim_folder(dest, KIND, overwrite=overwrite, recognise=lambda p: (p / "manifest.json").is_file())
+    foreign = None if overwrite or not dest.is_dir() or dest.is_symlink() else foreign_entry(dest)
+    if foreign is not None:
+        raise ConfigError(
+            f"--out {out}: holds {foreign}, which an import does not write (it replaces the whole folder); "
+            "choose another --out or pass --overwrite to replace it"
+        )
     files = find_mesh_files(src, config.root_category)
     accepted: list[dict[str, Any]] = []
     rejected: list[dict[str, str]] = []
     try:
-        with staging_folder(out, KIND) as tmp:
+        with staging_folder(dest, KIND) as tmp:
             (tmp / "objects").mkdir()
             os.chmod(tmp / "objects", 0o755)  # world-readable whatever the umask, like the set itself
             accepted, rejected = _import_files(files, tmp, config, validator)

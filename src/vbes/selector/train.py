@@ -75,6 +75,22 @@ def is_selector_run(path: Path) -> bool:
     return (Path(path) / "checkpoint.pt").is_file() or (Path(path) / "best.pt").is_file()
 
 
+#: What a run writes beside checkpoint.pt: a folder holding any of them without checkpoint.pt
+#: holds a run that cannot resume (:func:`refuse_lost_checkpoint`).
+RUN_FILES = ("best.pt", "history.json", "summary.json", "config.json")
+
+
+def refuse_lost_checkpoint(out: Path) -> None:
+    """Refuse to start a run from step 0 in a folder holding a run's best.pt, history.json or
+    summary.json but not its checkpoint.pt: the new run would overwrite them silently."""
+    out = Path(out)
+    if out.is_dir() and not (out / "checkpoint.pt").exists() and any((out / n).exists() for n in RUN_FILES):
+        raise ConfigError(
+            f"{out} holds a run without its checkpoint.pt: it cannot resume; "
+            "pass --overwrite to start a new run there, or use another --out"
+        )
+
+
 def config_differences(old: TrainConfig, new: TrainConfig) -> dict[str, list[Any]]:
     """Every field (dotted) where two configs differ, with its ``[old, new]`` values."""
     found: dict[str, list[Any]] = {}
@@ -333,7 +349,8 @@ def train_selector(
 ) -> dict[str, Any]:
     """Train (or resume) into ``out``; returns the summary written to ``out/summary.json``.
     ``out`` must be new, empty or a selector run (a ConfigError otherwise: never writes into
-    a data store); ``allow_config_change``: resume with a config that differs from the
+    a data store), and a run there must have its checkpoint.pt (one that lost it is refused,
+    never restarted over its best.pt and history); ``allow_config_change``: resume with a config that differs from the
     checkpoint's beyond :data:`FREE_ON_RESUME`, recording the change."""
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
@@ -341,6 +358,7 @@ def train_selector(
     config.validate()
     _check_data(config, data)
     out = claim_folder(Path(out), RUN_KIND, recognise=is_selector_run)
+    refuse_lost_checkpoint(out)
     run = _Run(config, data, out, init, allow_config_change)
     out.mkdir(parents=True, exist_ok=True)
     mark_folder(out, RUN_KIND)
