@@ -347,11 +347,11 @@ def test_file_outputs_never_replace_a_store_header_or_other_files(clean, tmp_pat
     notes = tmp_path / "notes.txt"
     notes.write_text("mine")
     cases = [
-        (["data", "show", str(out), "--scene", "0", "--out", str(out / "zarr.json")], "inside the data store"),
+        (["data", "show", str(out), "--scene", "0", "--out", str(out / "zarr.json")], "lies inside the data store"),
         (["data", "show", str(out), "--scene", "0", "--out", str(notes)], "a .txt file is there"),
         (["data", "show", str(out), "--scene", "0", "--out", str(tmp_path)], "is a folder"),
         (["data", "show", str(out), "--scene", "0", "--columns", "0"], "--columns: expected views per row >= 1"),
-        (["library", "show", "push-scripted", "--save", str(out / "zarr.json")], "inside the data store"),
+        (["library", "show", "push-scripted", "--save", str(out / "zarr.json")], "lies inside the data store"),
     ]
     for argv, message in cases:
         assert main(argv) == 2, argv

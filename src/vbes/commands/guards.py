@@ -40,12 +40,10 @@ def claim_file(path: str | Path, flag: str, suffix: str, what: str) -> Path:
     folder, or over a file of another kind (``what`` files end in ``suffix``): a PNG never
     replaces a user's notes, a JSON figure file never a store's header."""
     from vbes.config import ConfigError
-    from vbes.files import output_kind
+    from vbes.files import refuse_inside_store
 
     path = Path(path)
-    for folder in path.absolute().parents:
-        if output_kind(folder) == "data store":
-            raise ConfigError(f"{flag} {path}: inside the data store {folder}; write it elsewhere")
+    refuse_inside_store(path, flag)
     if path.is_dir():
         raise ConfigError(f"{flag} {path}: is a folder, expected a {what} file path")
     if path.exists() and path.suffix.lower() != suffix:
