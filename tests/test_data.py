@@ -443,7 +443,7 @@ def test_grasp_collection_with_the_default_rig(files, tmp_path):
 
 
 def test_selector_validates_on_a_second_store_of_the_same_library_only(tmp_path, files, ref, config):
-    from vbes.selector.data import open_data
+    from vbes.selector.batches import open_data
 
     other = tmp_path / "other"
     collect(_config_with(files["push2"]), other, workers=1, progress=False)
@@ -461,7 +461,7 @@ def test_selector_validates_on_a_second_store_of_the_same_library_only(tmp_path,
 
 
 def test_held_out_objects_keep_their_validation_views_while_training_redraws(config, tmp_path):
-    from vbes.selector.data import open_data, set_epoch
+    from vbes.selector.batches import open_data, set_epoch
 
     store = tmp_path / "train-only"
     collect(replace(config, split="train"), store, workers=1, progress=False)
@@ -491,7 +491,7 @@ def _config_with(library: Path) -> CollectConfig:
 def test_selector_trains_on_several_stores_of_one_library(config, files, tmp_path):
     """Stores from two collection seeds concatenate; objects are held out across both; the same
     plan twice, another library or a missing store is refused by name."""
-    from vbes.selector.data import behavior_prior, label_table, open_data, set_epoch
+    from vbes.selector.batches import behavior_prior, label_table, open_data, set_epoch
 
     small = replace(config, split="train", behaviors_per_scene=1)
     a, b = tmp_path / "a", tmp_path / "b"

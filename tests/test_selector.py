@@ -13,9 +13,7 @@ import torch
 from vbes.commands.selector import _train_config, add_bench, add_commands
 from vbes.config import ConfigError
 from vbes.perception.detector import box_iou, refine_with_depth
-from vbes.selector.checkpoint import init_from, load_checkpoint, load_net, save_checkpoint
-from vbes.selector.config import preset
-from vbes.selector.data import (
+from vbes.selector.batches import (
     Concat,
     DataSplits,
     Subset,
@@ -27,6 +25,8 @@ from vbes.selector.data import (
     to_batch,
     view_batch,
 )
+from vbes.selector.checkpoint import init_from, load_checkpoint, load_net, save_checkpoint
+from vbes.selector.config import preset
 from vbes.selector.inference import Selector
 from vbes.selector.metrics import average_precision, best_elsewhere, choose, roc_auc, selection
 from vbes.selector.model import SelectorNet, afford_loss, choice_loss, losses
@@ -98,7 +98,7 @@ def test_keys_extension_keeps_every_existing_score(scenes, tmp_path):
 
 
 def test_views_are_drawn_with_a_held_out_query_and_every_scene_is_cropped_at_its_own_box(scenes):
-    from vbes.selector.data import choose_views
+    from vbes.selector.batches import choose_views
 
     inputs, query, targets, others = choose_views(8, 5, 3, 6, np.random.default_rng(0))
     assert inputs.shape == (5, 3) and query.shape == (5, 1) and targets.shape == (5, 6)
@@ -224,7 +224,7 @@ def test_crop_jitter_moves_the_crops_but_not_the_detector_target(scenes, tmp_pat
 def test_a_mirrored_scene_lifts_to_the_flipped_grid_with_the_mirror_images_labels(scenes, tmp_path):
     from vbes.behaviors.base import mirror_permutation
     from vbes.perception.geometry import occupancy_target
-    from vbes.selector.data import mirror_item, view_batch
+    from vbes.selector.batches import mirror_item, view_batch
 
     config = tiny()
     perm = mirror_permutation(scenes.spec)
@@ -270,7 +270,7 @@ def test_a_mirrored_scene_lifts_to_the_flipped_grid_with_the_mirror_images_label
 def test_a_turned_scene_keeps_its_images_and_object_points_inside_the_turned_box(scenes, tmp_path):
     from vbes import geometry
     from vbes.behaviors.base import turn_sources
-    from vbes.selector.data import turn_item
+    from vbes.selector.batches import turn_item
 
     item = scenes.train[0]
     center, half = np.asarray(item["box_center"]), np.asarray(item["box_half_extents"])

@@ -21,9 +21,9 @@ from vbes.config import ConfigError
 from vbes.data import CollectConfig, SceneDataset
 from vbes.data.collect import collect
 from vbes.files import output_kind
+from vbes.selector.batches import library_difference, open_data
 from vbes.selector.checkpoint import load_checkpoint
 from vbes.selector.config import preset
-from vbes.selector.data import library_difference, open_data
 from vbes.selector.train import refused_changes
 
 torch.set_num_threads(1)

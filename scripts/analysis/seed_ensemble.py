@@ -14,8 +14,8 @@ import itertools
 import numpy as np
 import torch
 
+from vbes.selector.batches import Concat, collate, open_data, to_batch
 from vbes.selector.checkpoint import load_net
-from vbes.selector.data import Concat, collate, open_data, to_batch
 from vbes.selector.metrics import choose, roc_auc, selection
 from vbes.selector.validate import _other_views
 

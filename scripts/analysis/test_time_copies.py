@@ -14,8 +14,8 @@ import numpy as np
 import torch
 
 from vbes.behaviors.base import mirror_permutation, turn_sources
+from vbes.selector.batches import Concat, collate, mirror_item, open_data, to_batch, turn_item
 from vbes.selector.checkpoint import load_net
-from vbes.selector.data import Concat, collate, mirror_item, open_data, to_batch, turn_item
 from vbes.selector.metrics import selection
 
 #: copy index v: v % 4 quarter turns, mirrored first where v >= 4

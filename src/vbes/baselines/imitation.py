@@ -211,7 +211,7 @@ class GridFeatures:
 
     @torch.no_grad()
     def __call__(self, views: dict[str, np.ndarray], center: np.ndarray) -> Tensor:
-        from vbes.selector.data import view_batch
+        from vbes.selector.batches import view_batch
 
         net = self.selector.net
         arrays = [torch.from_numpy(np.ascontiguousarray(views[k]))[None] for k in ("rgb", "depth", "intrinsics")]

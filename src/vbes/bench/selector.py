@@ -12,8 +12,8 @@ import torch
 
 from vbes.bench.timing import compare
 from vbes.perception.grnn import standard_convolutions
+from vbes.selector.batches import collate, to_batch
 from vbes.selector.config import preset as get_preset
-from vbes.selector.data import collate, to_batch
 from vbes.selector.inference import Selector
 from vbes.selector.model import SelectorNet, losses
 

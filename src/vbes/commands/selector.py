@@ -85,7 +85,7 @@ def clear_out(out: Path) -> None:
 
 
 def _cmd_train_selector(args: argparse.Namespace) -> int:
-    from vbes.selector.data import open_data
+    from vbes.selector.batches import open_data
     from vbes.selector.train import RUN_KIND, is_selector_run, refuse_lost_checkpoint, train_selector
 
     _threads(args)
@@ -123,7 +123,7 @@ def _scene_items(args: argparse.Namespace, count: int, views: int) -> tuple[list
     """``count`` scene items of ``views`` views named by --views FILE.npz or --data SPEC (+ --split, --scene)."""
     import numpy as np
 
-    from vbes.selector.data import open_data
+    from vbes.selector.batches import open_data
 
     if args.views:
         path = Path(args.views)
@@ -210,8 +210,8 @@ VALIDATE_FIGURES = (
 def _cmd_selector_validate(args: argparse.Namespace) -> int:
     from vbes.config import to_dict
     from vbes.files import atomic_write_bytes
+    from vbes.selector.batches import Concat, open_data
     from vbes.selector.checkpoint import check_library, load_net
-    from vbes.selector.data import Concat, open_data
     from vbes.selector.validate import validate
     from vbes.stats import Rate
 

@@ -36,7 +36,7 @@ class Selector(Stage):
 
     def data(self) -> DataSplits:
         """The scene store split as this selector trains on it (the ablations train on it too)."""
-        from vbes.selector.data import open_data
+        from vbes.selector.batches import open_data
 
         config = self.config
         return open_data(str(self.ctx.get(Collection).store), config.views_per_scene, config.val_fraction, config.seed)

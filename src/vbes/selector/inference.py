@@ -22,9 +22,9 @@ import torch
 
 from vbes.config import ConfigError
 from vbes.perception.detector import Boxes, box_from_depth, decode, refine_with_depth
+from vbes.selector.batches import check_views, view_batch
 from vbes.selector.checkpoint import load_net
 from vbes.selector.config import TrainConfig
-from vbes.selector.data import check_views, view_batch
 from vbes.selector.items import views_from_list
 from vbes.selector.metrics import choose
 from vbes.selector.model import SelectorNet

@@ -1,6 +1,6 @@
 """What a source of scene items is, and the training and held-out sources of a run: the
 contract between the scene stores, the simulator's scenes (:mod:`vbes.selector.simdata`) and
-the selector's batches (:mod:`vbes.selector.data`)."""
+the selector's batches (:mod:`vbes.selector.batches`)."""
 
 from __future__ import annotations
 

@@ -17,8 +17,8 @@ from vbes.perception.encoder2d import CropEncoder2D
 from vbes.perception.geometry import crop, occupancy_target
 from vbes.perception.grnn import GRNN, SceneFeatures
 from vbes.perception.heads import OccupancyHead, ViewPredictionHead, balanced_bce, view_target
+from vbes.selector.batches import SceneBatch, ViewBatch
 from vbes.selector.config import LossConfig, Mode, ModelConfig
-from vbes.selector.data import SceneBatch, ViewBatch
 
 
 class BehaviorKeys(nn.Module):

@@ -13,8 +13,8 @@ import torch
 
 from vbes.files import atomic_write_bytes
 from vbes.perception.geometry import VoxelGrid
+from vbes.selector.batches import collate, to_batch
 from vbes.selector.config import TrainConfig
-from vbes.selector.data import collate, to_batch
 from vbes.selector.metrics import choose
 from vbes.selector.model import SelectorNet
 

@@ -37,16 +37,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from vbes.behaviors.base import mirror_permutation, turn_sources
 from vbes.config import ConfigError, to_dict
 from vbes.files import atomic_write_bytes, claim_folder, mark_folder
-from vbes.selector.checkpoint import (
-    check_library,
-    checkpoint_config,
-    first_difference,
-    init_from,
-    load_checkpoint,
-    save_checkpoint,
-)
-from vbes.selector.config import TrainConfig
-from vbes.selector.data import (
+from vbes.selector.batches import (
     DataSplits,
     behavior_prior,
     collate,
@@ -56,6 +47,15 @@ from vbes.selector.data import (
     to_batch,
     turn_item,
 )
+from vbes.selector.checkpoint import (
+    check_library,
+    checkpoint_config,
+    first_difference,
+    init_from,
+    load_checkpoint,
+    save_checkpoint,
+)
+from vbes.selector.config import TrainConfig
 from vbes.selector.model import SelectorNet, losses
 from vbes.selector.validate import headline, validate
 

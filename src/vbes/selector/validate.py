@@ -18,8 +18,8 @@ from torch import Tensor
 from vbes.perception.detector import Boxes, box_from_depth, box_iou, decode, refine_with_depth
 from vbes.perception.grnn import SceneFeatures
 from vbes.perception.heads import occupancy_iou
+from vbes.selector.batches import SceneBatch, SceneSource, collate, to_batch, view_batch
 from vbes.selector.config import TrainConfig
-from vbes.selector.data import SceneBatch, SceneSource, collate, to_batch, view_batch
 from vbes.selector.metrics import average_precision, choose, roc_auc, selection
 from vbes.selector.model import SelectorNet, losses
 
