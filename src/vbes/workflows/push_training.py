@@ -41,11 +41,13 @@ if TYPE_CHECKING:
 @dataclass
 class PushTrainConfig:
     name: str = "generalist"
+    """Run name: the run is written to ``out/<name>/``."""
     task: Literal["push", "grasp"] = "push"
     """push: the push library's policies; grasp: Table 1's "Abstract 3D" grasp baseline (one
     policy for every object, on the box and gripper state, with the grasp controllers'
     successes as demonstrations, as the paper did)."""
     catalogue: str = "push-small"
+    """Object catalogue (preset or JSON file) whose training configurations the run uses."""
     categories: tuple[str, ...] = ()
     """Only training configurations of these categories (empty: all)."""
     poses: tuple[str, ...] = ()
@@ -56,7 +58,9 @@ class PushTrainConfig:
     """td3 by default: with the same recipe DDPG (the paper's) reached 0.70 then fell to 0.50 at
     20k / 40k steps where TD3 reached 0.75 / 0.85 (push-small, BENCHMARKS.md)."""
     total_steps: int = 300_000
+    """Env steps in all (over the ``n_envs`` envs); a resumed run trains up to it."""
     n_envs: int = 4
+    """Envs stepped together in one process (a vector env)."""
     gradient_steps: int = 2
     """Gradient steps after each vector step (i.e. per ``n_envs`` env steps)."""
     batch_size: int = 256
@@ -92,10 +96,14 @@ class PushTrainConfig:
     for fine-tuning that peaks and then drifts."""
     torch_threads: int = 1
     checkpoint_every: int = 20_000
+    """Env steps between checkpoints (model and replay buffer, to resume from)."""
     eval_every: int = 20_000
+    """Env steps between evaluations (``eval_episodes`` episodes on the run's subset, in ``curve.csv``)."""
     eval_episodes: int = 40
     seed: int = 0
+    """Seed of the envs, the policy and the demonstrations."""
     out: str = "runs/push"
+    """Runs folder: the run is written to ``out/<name>/``."""
 
     def validate(self) -> None:
         require(self.total_steps > 0, "train.total_steps", "> 0", self.total_steps)
@@ -296,24 +304,21 @@ def _demo_arrays(demos: list[list[dict]]) -> tuple[dict[str, np.ndarray], np.nda
     return _stack([s["obs"] for s in steps]), np.stack([s["action"] for s in steps]).astype(np.float32)
 
 
-def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]:
-    """Train (or resume) one push policy; returns the run summary (also written to disk)."""
-    import torch
-    from stable_baselines3 import HerReplayBuffer
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.noise import NormalActionNoise
+def _make_vec_env(config: PushTrainConfig, catalogue: Any, confs: list[Any]) -> Any:
+    """``n_envs`` seeded copies of the task's env in one process (a step is far cheaper than a gradient step)."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    config.validate()
-    torch.set_num_threads(config.torch_threads)
-    out = Path(config.out) / config.name
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(out / "config.json", json.dumps(to_dict(config), indent=1).encode())
-    catalogue, confs = subset_configurations(config)
     env = DummyVecEnv([_make_env(catalogue, confs, config.task)] * config.n_envs)
     env.seed(config.seed)
+    return env
+
+
+def _new_model(config: PushTrainConfig, env: Any, out: Path) -> Any:
+    """A fresh model with the HER buffer and the run's hyperparameters, holding the warm start if any."""
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.noise import NormalActionNoise
+
     algo = algo_class(config.algo, bc=config.uses_bc)
-    ckpt, buffer = out / "checkpoint.zip", out / "replay_buffer.pkl"
     n_actions = env.action_space.shape[0]
     policy_kwargs: dict[str, Any] = {"net_arch": list(config.net_arch)}
     if config.features == "goal":
@@ -338,56 +343,81 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
     )
     if config.algo in ("ddpg", "td3"):
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), config.action_noise * np.ones(n_actions))
-    resumed = ckpt.exists()
-    demo_path = out / "demonstrations.pkl"
-    if resumed:
-        model = algo.load(ckpt, env=env, tensorboard_log=str(out / "tb"))
-        check_spaces(model, env, str(ckpt))
-        if buffer.exists():
-            model.load_replay_buffer(buffer)
-        demos = pickle.loads(demo_path.read_bytes()) if demo_path.exists() else []
-    else:
-        model = algo("MultiInputPolicy", env, **kwargs)
-        if config.warm_start:
-            if not Path(config.warm_start).is_file():
-                raise ConfigError(f"train.warm_start: {config.warm_start}: no such checkpoint")
-            model.policy.load_state_dict(warm_start_weights(config.warm_start, config.algo, env))
-        demos = []
-        if config.demonstrations:
-            first = model if config.demonstrators == "warm-start+scripted" else None  # holds the warm start now
-            seed = config.seed * 1_000_003
-            demos = collect_demonstrations(catalogue, confs, config.demonstrations, seed, first, config.task)
-            atomic_write_bytes(demo_path, pickle.dumps(demos))
-            added = _add_demonstrations(model, demos, config.n_envs)
-            print(f"demonstrations: {len(demos)} successful episodes ({config.demonstrators}), {added} transitions")
-    if config.uses_bc and demos:
-        model.set_demonstrations(*_demo_arrays(demos), alpha=config.bc_alpha, q_filter=config.q_filter)
-    curve_path = out / "curve.csv"
-    curve = list(csv.DictReader(curve_path.open())) if resumed and curve_path.exists() else []
-    best_path = out / "best_policy.zip"
+    model = algo("MultiInputPolicy", env, **kwargs)
+    if config.warm_start:
+        if not Path(config.warm_start).is_file():
+            raise ConfigError(f"train.warm_start: {config.warm_start}: no such checkpoint")
+        model.policy.load_state_dict(warm_start_weights(config.warm_start, config.algo, env))
+    return model
 
-    def success_of(policy: Any, seed: int) -> float:
-        return evaluate_policy_success(policy, catalogue, confs, config.eval_episodes, seed, config.task)
 
-    best = max((float(r["success"]) for r in curve), default=-1.0)
+def _resume(config: PushTrainConfig, env: Any, out: Path) -> tuple[Any, list[list[dict]]]:
+    """The model, replay buffer and demonstrations of the run's latest checkpoint."""
+    ckpt, buffer, demo_path = out / "checkpoint.zip", out / "replay_buffer.pkl", out / "demonstrations.pkl"
+    model = algo_class(config.algo, bc=config.uses_bc).load(ckpt, env=env, tensorboard_log=str(out / "tb"))
+    check_spaces(model, env, str(ckpt))
+    if buffer.exists():
+        model.load_replay_buffer(buffer)
+    demos = pickle.loads(demo_path.read_bytes()) if demo_path.exists() else []
+    return model, demos
 
-    def record(steps: int, success: float, rate: float | None) -> None:
-        """A curve row (written atomically) and, when keeping the best, its policy if better."""
-        nonlocal best
-        curve.append({"steps": steps, "success": success, "env_steps_per_s": None if rate is None else round(rate, 1)})
+
+def _seed_demonstrations(
+    model: Any, config: PushTrainConfig, catalogue: Any, confs: list[Any], out: Path
+) -> list[list[dict]]:
+    """Collect the run's demonstrations (saved for resuming) and put them in the fresh model's buffer."""
+    if not config.demonstrations:
+        return []
+    first = model if config.demonstrators == "warm-start+scripted" else None  # holds the warm start now
+    seed = config.seed * 1_000_003
+    demos = collect_demonstrations(catalogue, confs, config.demonstrations, seed, first, config.task)
+    atomic_write_bytes(out / "demonstrations.pkl", pickle.dumps(demos))
+    added = _add_demonstrations(model, demos, config.n_envs)
+    print(f"demonstrations: {len(demos)} successful episodes ({config.demonstrators}), {added} transitions")
+    return demos
+
+
+class _Evaluations:
+    """The run's success curve (``curve.csv``, kept across resumes) and, with ``keep=best``,
+    the best policy so far (``best_policy.zip``)."""
+
+    def __init__(self, config: PushTrainConfig, catalogue: Any, confs: list[Any], out: Path, resumed: bool):
+        self.config, self.catalogue, self.confs, self.out = config, catalogue, confs, out
+        self.curve_path, self.best_path = out / "curve.csv", out / "best_policy.zip"
+        self.curve = list(csv.DictReader(self.curve_path.open())) if resumed and self.curve_path.exists() else []
+        self.best = max((float(r["success"]) for r in self.curve), default=-1.0)
+
+    def success(self, model: Any, seed: int) -> float:
+        """Success rate on the run's subset over ``eval_episodes`` episodes from ``seed``."""
+        c = self.config
+        return evaluate_policy_success(model, self.catalogue, self.confs, c.eval_episodes, seed, c.task)
+
+    def record(self, model: Any, steps: int, success: float, rate: float | None) -> None:
+        """A curve row (written atomically) and, when keeping the best, the policy if better."""
+        self.curve.append(
+            {"steps": steps, "success": success, "env_steps_per_s": None if rate is None else round(rate, 1)}
+        )
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=["steps", "success", "env_steps_per_s"])
         w.writeheader()
-        w.writerows(curve)
-        atomic_write_bytes(curve_path, buf.getvalue().encode())
-        if config.keep == "best" and success > best:
-            best = success
-            model.policy.save(out / "best_policy.tmp.zip")
-            (out / "best_policy.tmp.zip").replace(best_path)
+        w.writerows(self.curve)
+        atomic_write_bytes(self.curve_path, buf.getvalue().encode())
+        if self.config.keep == "best" and success > self.best:
+            self.best = success
+            model.policy.save(self.out / "best_policy.tmp.zip")
+            (self.out / "best_policy.tmp.zip").replace(self.best_path)
 
-    if config.keep == "best" and config.warm_start and not curve:  # the warm start is a candidate too
-        start_success = success_of(model, 10_000)
-        record(model.num_timesteps, start_success, None)
+
+def _save_model(model: Any, out: Path) -> None:
+    """``checkpoint.zip``, written via a temporary file so a kill never leaves half of one."""
+    model.save(out / "checkpoint.tmp.zip")
+    (out / "checkpoint.tmp.zip").replace(out / "checkpoint.zip")
+
+
+def _learn(model: Any, config: PushTrainConfig, out: Path, evals: _Evaluations, progress: bool) -> float:
+    """Train up to ``total_steps``, evaluating every ``eval_every`` and checkpointing model and
+    replay buffer every ``checkpoint_every`` steps; returns the wall seconds of this run's training."""
+    from stable_baselines3.common.callbacks import BaseCallback
 
     class Checkpoints(BaseCallback):
         def __init__(self) -> None:
@@ -399,21 +429,19 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
             if self.s0 is None:
                 self.s0 = steps
             if steps % config.eval_every < config.n_envs:
-                success = success_of(self.model, 10_000)
+                success = evals.success(self.model, 10_000)
                 rate = (steps - self.s0) / max(time.perf_counter() - self.t0, 1e-9)
                 self.logger.record("eval/success_rate", success)
                 self.logger.record("time/env_steps_per_s", rate)
-                record(steps, success, rate)
+                evals.record(self.model, steps, success, rate)
             if steps % config.checkpoint_every < config.n_envs:
-                self.model.save(out / "checkpoint.tmp.zip")
-                (out / "checkpoint.tmp.zip").replace(ckpt)
+                _save_model(self.model, out)
                 self.model.save_replay_buffer(out / "replay_buffer.tmp.pkl")
-                (out / "replay_buffer.tmp.pkl").replace(buffer)
+                (out / "replay_buffer.tmp.pkl").replace(out / "replay_buffer.pkl")
             return True
 
     remaining = config.total_steps - model.num_timesteps
     start = time.perf_counter()
-    steps0 = model.num_timesteps
     if remaining > 0:
         model.learn(
             remaining,
@@ -422,23 +450,28 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
             progress_bar=progress,
             tb_log_name=config.name,
         )
-    seconds = time.perf_counter() - start
-    model.save(out / "checkpoint.tmp.zip")
-    (out / "checkpoint.tmp.zip").replace(ckpt)
+    return time.perf_counter() - start
+
+
+def _finish(
+    model: Any, config: PushTrainConfig, out: Path, evals: _Evaluations, resumed: bool, seconds: float, steps0: int
+) -> dict[str, Any]:
+    """Save the last checkpoint and the kept policy (``policy.zip``), evaluate it, and write ``summary.json``."""
+    _save_model(model, out)
     kept = {"steps": model.num_timesteps, "policy": "last"}
-    if config.keep == "best" and best_path.is_file():
-        model.policy.load_state_dict(policy_class(config.algo).load(best_path, device="cpu").state_dict())
-        top = max(curve, key=lambda r: float(r["success"]))  # the first of the best: the one saved
+    if config.keep == "best" and evals.best_path.is_file():
+        model.policy.load_state_dict(policy_class(config.algo).load(evals.best_path, device="cpu").state_dict())
+        top = max(evals.curve, key=lambda r: float(r["success"]))  # the first of the best: the one saved
         kept = {"steps": int(top["steps"]), "policy": "best", "eval_success": float(top["success"])}
     model.policy.save(out / "policy.tmp.zip")  # the policy alone: what library behaviors load
     (out / "policy.tmp.zip").replace(out / "policy.zip")
-    success = success_of(model, 20_000)
+    success = evals.success(model, 20_000)
     trained = model.num_timesteps - steps0
     summary = {
         "name": config.name,
         "resumed": resumed,
         "steps": model.num_timesteps,
-        "configurations": len(confs),
+        "configurations": len(evals.confs),
         "final_success": success,
         "kept": kept,
         "eval_episodes": config.eval_episodes,
@@ -449,6 +482,36 @@ def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]
         else None,
     }
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=1).encode())
+    return summary
+
+
+def train_push(config: PushTrainConfig, progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) one push policy; returns the run summary (also written to disk).
+
+    A rerun of the same config resumes from ``out/<name>/checkpoint.zip`` when there is one."""
+    import torch
+
+    config.validate()
+    torch.set_num_threads(config.torch_threads)
+    out = Path(config.out) / config.name
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out / "config.json", json.dumps(to_dict(config), indent=1).encode())
+    catalogue, confs = subset_configurations(config)
+    env = _make_vec_env(config, catalogue, confs)
+    resumed = (out / "checkpoint.zip").exists()
+    if resumed:
+        model, demos = _resume(config, env, out)
+    else:
+        model = _new_model(config, env, out)
+        demos = _seed_demonstrations(model, config, catalogue, confs, out)
+    if config.uses_bc and demos:
+        model.set_demonstrations(*_demo_arrays(demos), alpha=config.bc_alpha, q_filter=config.q_filter)
+    evals = _Evaluations(config, catalogue, confs, out, resumed)
+    if config.keep == "best" and config.warm_start and not evals.curve:  # the warm start is a candidate too
+        evals.record(model, model.num_timesteps, evals.success(model, 10_000), None)
+    steps0 = model.num_timesteps
+    seconds = _learn(model, config, out, evals, progress)
+    summary = _finish(model, config, out, evals, resumed, seconds, steps0)
     env.close()
     return summary
 
