@@ -420,7 +420,7 @@ def test_cli_commands(ref, capsys):
     assert "per scene" in capsys.readouterr().out
     assert main(["collect", "--out", str(ref), "--behaviors-per-scene", "0"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("vbes: error: ") and "behaviors_per_scene" in err and err.count("\n") == 1
+    assert err.startswith("vbes: error: ") and "--behaviors-per-scene" in err and err.count("\n") == 1
 
 
 # ------------------------------------------------------------------ grasp, default rig

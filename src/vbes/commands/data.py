@@ -11,28 +11,35 @@ from __future__ import annotations
 import argparse
 import json
 
+from vbes.commands.flags import ConfigFlags, Flag
 from vbes.config import ConfigError, read_json
+
+#: The CollectConfig fields ``vbes collect`` sets by flag (name, type, help and default from the
+#: config; :mod:`vbes.commands.flags`); --all-behaviors and --env-config set behaviors_per_scene and env.
+COLLECT_FLAGS = ConfigFlags(
+    "vbes.data.plan:CollectConfig",
+    [
+        "catalogue",
+        "library",
+        Flag("task", choices=("grasp", "push")),
+        "split",
+        "scenes_per_configuration",
+        "trials_per_behavior",
+        "max_configurations",
+        "seed",
+        "behaviors_per_scene",
+    ],
+)
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
     from vbes.data.collect import collect
-    from vbes.data.plan import CollectConfig
 
     env = read_json(args.env_config) if args.env_config else {}
     if not isinstance(env, dict):
         raise ConfigError(f"{args.env_config}: expected a JSON object of EnvConfig fields")
-    config = CollectConfig(
-        catalogue=args.catalogue,
-        library=args.library,
-        task=args.task,
-        split=args.split,
-        behaviors_per_scene=None if args.all_behaviors else args.behaviors_per_scene,
-        scenes_per_configuration=args.scenes_per_configuration,
-        trials_per_behavior=args.trials_per_behavior,
-        max_configurations=args.max_configurations,
-        seed=args.seed,
-        env=env,
-    )
+    base = {"env": env, **({"behaviors_per_scene": None} if args.all_behaviors else {})}
+    config = COLLECT_FLAGS.build(args, base, path="collect")
     try:
         report = collect(config, args.out, args.workers, args.backend, args.ray_address, progress=not args.no_progress)
     except KeyboardInterrupt:
@@ -134,26 +141,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "command is run again, and a store made with other arguments is refused.",
     )
     col.add_argument("--out", required=True, help="store folder (created, or resumed if it holds this collection)")
-    col.add_argument("--catalogue", default="grasp-small", help="catalogue preset or JSON (default: grasp-small)")
-    col.add_argument("--library", default="grasp-30", help="built-in library or saved JSON spec (default: grasp-30)")
-    col.add_argument("--task", choices=["grasp", "push"], default=None, help="task env (default: the library's task)")
-    col.add_argument(
-        "--split", choices=["train", "test", "all"], default="train", help="configurations (default: train)"
-    )
     k = col.add_mutually_exclusive_group()
-    k.add_argument(
-        "--behaviors-per-scene", type=int, default=5, help="distinct random behaviors run per scene (default: 5)"
-    )
+    COLLECT_FLAGS.add_to(col, into={"behaviors_per_scene": k})
     k.add_argument("--all-behaviors", action="store_true", help="run every behavior of the library on every scene")
-    col.add_argument(
-        "--scenes-per-configuration", type=int, default=1, help="scenes per configuration, each dropped elsewhere"
-    )
-    col.add_argument(
-        "--trials-per-behavior", type=int, default=1, help="episodes per behavior and scene, other goals (default: 1)"
-    )
-    col.add_argument("--max-configurations", type=int, default=None, help="use only the first N of each split")
     col.add_argument("--env-config", default=None, help="JSON file of EnvConfig overrides (e.g. another camera rig)")
-    col.add_argument("--seed", type=int, default=0, help="seed of the work plan (default: 0)")
     col.add_argument(
         "--workers", type=int, default=None, help="worker processes or Ray actors, >= 1 (default: all cores)"
     )

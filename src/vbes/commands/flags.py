@@ -58,6 +58,11 @@ class Flag:
     none: str | None = None
     """A flag value that stands for None, for an optional field (``--swa-from 0``: off); compared
     as the field's type, so ``00`` is ``0`` too."""
+    choices: tuple[str, ...] = ()
+    """The values the flag takes, for a field whose type does not list them (a ``str``): any other
+    is refused naming the flag, as for a ``Literal`` field."""
+    nargs: str | None = None
+    """argparse's ``nargs`` (``+``: one value or more) for a ``tuple[X, ...]`` field, each value an X."""
 
     @property
     def option(self) -> str:
@@ -249,13 +254,15 @@ class ConfigFlags:
         return f"{plain(doc)} ({note})"
 
     def metavar(self, flag: Flag) -> str:
-        choices = _choices(_field(self.config_class, flag.field)[2])
+        choices = flag.choices or _choices(_field(self.config_class, flag.field)[2])
         return "{" + ",".join(map(str, choices)) + "}" if choices else flag.dest.upper()
 
-    def add_to(self, parser: argparse.ArgumentParser) -> None:
-        """Add the flags to ``parser`` (strings, default None); nothing of the config is loaded."""
+    def add_to(self, parser: argparse.ArgumentParser, into: Mapping[str, Any] | None = None) -> None:
+        """Add the flags to ``parser`` (strings, default None), the flag of a field in ``into`` to the
+        argument group it maps to (a mutually exclusive one, say); nothing of the config is loaded."""
         for flag in self.flags:
-            action = parser.add_argument(flag.option, dest=flag.dest, default=None, help="")
+            group = (into or {}).get(flag.field, parser)
+            action = group.add_argument(flag.option, dest=flag.dest, default=None, nargs=flag.nargs, help="")
             action.help = _Lazy(functools.partial(self.help, flag))  # type: ignore[assignment]
             action.metavar = _Lazy(functools.partial(self.metavar, flag))  # type: ignore[assignment]
 
@@ -267,7 +274,14 @@ class ConfigFlags:
             if text is None:
                 continue
             hint = _field(self.config_class, flag.field)[2]
-            value = parse_value(text, hint, flag.option)
+            if flag.nargs and typing.get_origin(hint) is not tuple:
+                raise TypeError(f"{flag.option}: nargs for a field of type {hint}, not a tuple")
+            item = typing.get_args(hint)[0] if flag.nargs else hint
+            item = typing.Literal[flag.choices] if flag.choices else item
+            if flag.nargs:
+                out[flag.field] = tuple(parse_value(t, item, flag.option) for t in text)
+                continue
+            value = parse_value(text, item, flag.option)
             none = flag.none is not None and value == parse_value(flag.none, hint, flag.option)
             out[flag.field] = None if none else value
         return out

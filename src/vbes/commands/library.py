@@ -8,6 +8,7 @@ import argparse
 import json
 from pathlib import Path
 
+from vbes.commands.flags import ConfigFlags, Flag
 from vbes.commands.guards import claim_file, claim_out, mark_out, visible
 from vbes.files import OVERWRITE_HELP
 
@@ -97,25 +98,39 @@ def _cmd_library_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_library_train_push(args: argparse.Namespace) -> int:
-    import json
+#: The PushTrainConfig fields ``vbes library train-push`` sets by flag (name, type, help and default
+#: from the config; :mod:`vbes.commands.flags`).
+TRAIN_PUSH_FLAGS = ConfigFlags(
+    "vbes.workflows.push_training:PushTrainConfig",
+    [
+        "name",
+        "catalogue",
+        Flag("categories", nargs="+"),
+        Flag("poses", nargs="+", choices=("upright", "side")),
+        "task",
+        "algo",
+        "total_steps",
+        "n_envs",
+        "gradient_steps",
+        "demonstrations",
+        "warm_start",
+        "bc_alpha",
+        "features",
+        "eval_every",
+        "checkpoint_every",
+        "seed",
+        "out",
+    ],
+)
 
-    from vbes.config import deep_merge, from_dict, read_json, to_dict
+
+def _cmd_library_train_push(args: argparse.Namespace) -> int:
     from vbes.workflows.push_training import PushTrainConfig, train_push
 
-    base = to_dict(PushTrainConfig())
-    if args.config:
-        base = deep_merge(base, read_json(args.config))
-    cli = {k: v for k, v in vars(args).items() if k in base and v is not None}
-    for key in ("categories", "poses"):
-        if key in cli:
-            cli[key] = list(cli[key])
-    config = from_dict(PushTrainConfig, deep_merge(base, cli), "train")
+    config = TRAIN_PUSH_FLAGS.build(args, PushTrainConfig(), args.config, "train")
     claim_out(config.out, PUSH_RUNS_KIND, args.overwrite, push_runs)
-    config.validate()
     mark_out(config.out, PUSH_RUNS_KIND)
-    summary = train_push(config)
-    print(json.dumps(summary, indent=1))
+    print(json.dumps(train_push(config), indent=1))
     return 0
 
 
@@ -263,39 +278,7 @@ def _add_train_push(lib_sub: argparse._SubParsersAction) -> None:
         "running the same command again resumes from the checkpoint.",
     )
     tp.add_argument("--config", default=None, help="JSON file of PushTrainConfig fields (flags override it)")
-    tp.add_argument("--name", default=None, help="run name (default: generalist)")
-    tp.add_argument("--catalogue", default=None, help="object catalogue (default: push-small)")
-    tp.add_argument("--categories", nargs="+", default=None, help="train only on these categories")
-    tp.add_argument("--poses", nargs="+", default=None, choices=["upright", "side"], help="initial poses")
-    tp.add_argument(
-        "--task",
-        choices=["push", "grasp"],
-        default=None,
-        help="push (default) or grasp: Table 1's Abstract 3D grasp baseline, demonstrated by the grasp-30 controllers",
-    )
-    tp.add_argument("--algo", choices=["ddpg", "td3", "sac", "tqc"], default=None, help="algorithm (default: td3)")
-    tp.add_argument("--total-steps", dest="total_steps", type=int, default=None, help="env steps in all")
-    tp.add_argument("--n-envs", dest="n_envs", type=int, default=None, help="envs stepped together (default: 4)")
-    tp.add_argument("--gradient-steps", dest="gradient_steps", type=int, default=None, help="per vector step")
-    tp.add_argument("--demonstrations", type=int, default=None, help="engineered-pusher episodes to seed the buffer")
-    tp.add_argument("--warm-start", dest="warm_start", default=None, help="checkpoint to initialise from")
-    tp.add_argument(
-        "--bc-alpha",
-        dest="bc_alpha",
-        type=float,
-        default=None,
-        help="RL-term weight against the Q-filtered BC term on the demonstrations (0: no BC; default 2.5)",
-    )
-    tp.add_argument(
-        "--features",
-        choices=["goal", "flat"],
-        default=None,
-        help="policy inputs: goal = table-centred + goal-relative (default), flat = SB3's concatenation",
-    )
-    tp.add_argument("--eval-every", dest="eval_every", type=int, default=None, help="env steps between evaluations")
-    tp.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=None, help="env steps")
-    tp.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
-    tp.add_argument("--out", default=None, help="runs folder (default: runs/push)")
+    TRAIN_PUSH_FLAGS.add_to(tp)
     tp.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     tp.set_defaults(func=_cmd_library_train_push)
 

@@ -33,11 +33,12 @@ class CollectConfig:
     library: str = "grasp-30"
     """Built-in library name or saved library spec (JSON)."""
     task: str | None = None
-    """grasp or push; default: the library's task."""
+    """The task env, grasp or push (None: the library's task)."""
     split: Literal["train", "test", "all"] = "train"
+    """The configurations of this catalogue split (all: of both)."""
     behaviors_per_scene: int | None = 5
     """Distinct behaviors drawn at random for each scene (the paper's random trials);
-    None: every behavior of the library."""
+    None (``--all-behaviors``): every behavior of the library."""
     scenes_per_configuration: int = 1
     """Scenes per catalogue configuration (each drops the object at another place)."""
     trials_per_behavior: int = 1
@@ -45,6 +46,7 @@ class CollectConfig:
     max_configurations: int | None = None
     """Use only the first N configurations of each split (small runs, tests)."""
     seed: int = 0
+    """Seed of the work plan: the scenes' drop places, the behaviors drawn and the episode seeds."""
     env: dict[str, Any] = field(default_factory=dict)
     """Overrides of the task env's EnvConfig (e.g. a smaller camera rig)."""
 
