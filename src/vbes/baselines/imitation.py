@@ -58,7 +58,7 @@ class ImitationConfig:
     """One imitation baseline's training run (``vbes train imitation``)."""
 
     data: str = ""
-    """Training scene store (``vbes collect``): its scenes, views and trial outcomes."""
+    """Training scene store (``vbes collect``), required: its scenes, views and trial outcomes."""
     inputs: Inputs = "image"
     """image: RGB-D views + GT box (Abstract 3D + Image); grnn: GRNN features + GT box
     (Contextual 3D)."""
@@ -85,6 +85,7 @@ class ImitationConfig:
     """A batch holds samples of this many scenes, so it encodes only this many contexts."""
     lr: float = 1e-3
     seed: int = 0
+    """Seed of the weights, the drawn views and the rollouts."""
     threads: int = 1
 
     def validate(self) -> None:

@@ -7,12 +7,20 @@ import json
 from pathlib import Path
 from typing import Any
 
+from vbes.commands.flags import ConfigFlags, Flag
 from vbes.commands.selector import claim_out, clear_out
-from vbes.config import from_dict, read_json, to_dict
+from vbes.config import to_dict
 from vbes.files import mark_folder
 
 #: The kind of output ``vbes train imitation --out`` holds (:func:`vbes.files.mark_folder`).
 RUN_KIND = "imitation run"
+
+#: The ImitationConfig fields ``vbes train imitation`` sets by flag (:mod:`vbes.commands.flags`).
+IMITATION_FLAGS = ConfigFlags(
+    "vbes.baselines.imitation:ImitationConfig",
+    ["data", "inputs", "selector", "expert_search", "views", Flag("dagger_iterations", name="iterations")]
+    + [Flag("scenes_per_iteration", name="scenes"), "epochs", "seed"],
+)
 
 
 def _is_imitation_run(path: Path) -> bool:
@@ -21,22 +29,9 @@ def _is_imitation_run(path: Path) -> bool:
 
 
 def _cmd_train_imitation(args: argparse.Namespace) -> int:
-    from vbes.baselines.imitation import ImitationConfig, train_imitation
+    from vbes.baselines.imitation import train_imitation
 
-    fields: dict[str, Any] = read_json(Path(args.config)) if args.config else {}
-    flags = {
-        "data": args.data,
-        "inputs": args.inputs,
-        "selector": args.selector,
-        "views": args.views,
-        "expert_search": args.expert_search,
-        "dagger_iterations": args.iterations,
-        "scenes_per_iteration": args.scenes,
-        "epochs": args.epochs,
-        "seed": args.seed,
-    }
-    fields.update({k: v for k, v in flags.items() if v is not None})
-    config = from_dict(ImitationConfig, fields, args.config or "imitation")
+    config = IMITATION_FLAGS.build(args, {}, args.config, "imitation")
     out = claim_out(Path(args.out), RUN_KIND, args.overwrite, _is_imitation_run, [config.data, config.selector])
     if args.overwrite:
         clear_out(out)
@@ -70,27 +65,7 @@ def add_train_imitation(train_sub: Any) -> argparse.ArgumentParser:
         "policy.pt, curve.csv (learner success per iteration), experts.json, state.pt "
         "(resumable) and summary.json under --out; evaluate it with vbes evaluate --baseline NAME=policy.pt.",
     )
-    p.add_argument("--data", default=None, help="training scene store (vbes collect)")
-    p.add_argument(
-        "--inputs",
-        choices=["image", "grnn"],
-        default=None,
-        help="image: RGB-D views + GT box (Abstract 3D + Image, default); grnn: a selector's frozen GRNN features "
-        "around the GT box + GT box (Contextual 3D)",
-    )
-    p.add_argument("--selector", default=None, help="grnn: selector checkpoint whose 3D encoder gives the features")
-    p.add_argument(
-        "--expert-search",
-        type=int,
-        default=None,
-        help="per scene, roll out up to this many behaviors more reliable than its stored expert; the first that "
-        "succeeds becomes the expert (default: 3)",
-    )
-    p.add_argument("--views", type=int, default=None, help="views the policy sees per scene (default: 3)")
-    p.add_argument("--iterations", type=int, default=None, help="DAgger iterations after BC (default: 3)")
-    p.add_argument("--scenes", type=int, default=None, help="scenes rolled out per iteration (default: all)")
-    p.add_argument("--epochs", type=int, default=None, help="passes over the data after each iteration (default 20)")
-    p.add_argument("--seed", type=int, default=None, help="seed (default: 0)")
+    IMITATION_FLAGS.add_to(p)
     p.add_argument("--config", default=None, help="JSON file of ImitationConfig fields (flags override it)")
     p.add_argument(
         "--out", default="runs/imitation", help="run folder: new, empty or an imitation run (default: runs/imitation)"

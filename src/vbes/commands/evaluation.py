@@ -8,10 +8,18 @@ import importlib
 import json
 from pathlib import Path
 
+from vbes.commands.flags import ConfigFlags, Flag
 from vbes.config import ConfigError, read_json
 
 #: The kind of a ``vbes evaluate`` folder (see :func:`vbes.files.claim_folder`).
 REPORT_KIND = "evaluation report"
+
+#: The EvalConfig fields ``vbes evaluate`` sets by flag (:mod:`vbes.commands.flags`).
+EVAL_FLAGS = ConfigFlags(
+    "vbes.evaluation.online:EvalConfig",
+    ["catalogue", "library", Flag("task", choices=("grasp", "push")), Flag("split", choices=("test", "train"))]
+    + [Flag("episodes_per_configuration", name="episodes"), "max_configurations", "seed", "views"],
+)
 
 
 def is_report(path: Path) -> bool:
@@ -90,27 +98,16 @@ def print_summary(summary: dict, out: Path) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from vbes.evaluation.run import evaluate
     from vbes.files import claim_folder, mark_folder
 
+    config = EVAL_FLAGS.build(args, {}, path="evaluate")
     out = claim_folder(Path(args.out), REPORT_KIND, overwrite=args.overwrite, recognise=is_report)
-    from vbes.evaluation.online import EvalConfig
-    from vbes.evaluation.run import evaluate
-
     _plugins(args.plugin)
     if args.threads:
         import torch
 
         torch.set_num_threads(args.threads)
-    config = EvalConfig(
-        catalogue=args.catalogue,
-        library=args.library,
-        task=args.task,
-        split=args.split,
-        episodes_per_configuration=args.episodes,
-        max_configurations=args.max_configurations,
-        seed=args.seed,
-        views=args.views,
-    )
     rigs = _rigs(args.rig)
     if rigs is not None:
         config.rigs = rigs
@@ -170,14 +167,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "CSV/JSON of every episode, charts, replayed sample episodes and index.html under --out. "
         "Rerunning the same command reuses the finished rollouts.",
     )
-    ev.add_argument("--catalogue", default="grasp-small", help="object catalogue (preset or JSON; default grasp-small)")
-    ev.add_argument("--library", default="grasp-30", help="behavior library (name or spec JSON; default grasp-30)")
-    ev.add_argument("--task", choices=["grasp", "push"], default=None, help="default: the library's task")
-    ev.add_argument("--split", choices=["test", "train"], default="test", help="objects: test (unseen, default)")
-    ev.add_argument("--episodes", type=int, default=3, help="episodes per configuration (default 3)")
-    ev.add_argument("--max-configurations", type=int, default=None, help="only the first N configurations")
-    ev.add_argument("--seed", type=int, default=1, help="episode seed (default 1; collections use 0)")
-    ev.add_argument("--views", type=int, default=3, help="views drawn from each rig per episode (default 3)")
+    EVAL_FLAGS.add_to(ev)
     ev.add_argument(
         "--rig",
         action="append",

@@ -53,11 +53,13 @@ class EvalConfig:
     library: str = "grasp-30"
     """Built-in library name or saved library spec (JSON)."""
     task: str | None = None
-    """grasp or push; default: the library's task."""
+    """grasp or push (None: the library's task)."""
     split: str = "test"
     """Which objects: test (held out from training, the default) or train."""
     episodes_per_configuration: int = 3
+    """Episodes per object configuration."""
     max_configurations: int | None = None
+    """Only the first N configurations (None: all)."""
     seed: int = 1
     """Episode seeds (drop positions, goals, drawn views) derive from it; collections use 0."""
     views: int = 3
