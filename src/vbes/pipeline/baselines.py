@@ -56,17 +56,12 @@ class Baselines(Stage):
         self.checkpoints = {r.policy: r.out / "best.pt" for r in self.runs if r.policy}
         # the GRNN features learned without labels
         self.pretrained = ctx.baselines_dir / "selector-pretrain" / "best.pt"
-
-    def inputs(self) -> Any:
-        return {
+        self.inputs = {
             "runs": [to_dict(r.config) for r in self.runs],
-            "abstract_3d": to_dict(self.abstract_3d) if self.abstract_3d is not None else None,
-            "data": self.ctx.digest(Collection),
+            "abstract_3d": to_dict(self.abstract_3d),  # None for push
+            "data": ctx.digest(Collection),
         }
-
-    def outputs(self) -> list[Path]:
-        a3d = [self.abstract_3d_policy] if self.abstract_3d is not None else []
-        return [r.out / "best.pt" for r in self.runs] + a3d
+        self.outputs = [r.out / "best.pt" for r in self.runs] + ([self.abstract_3d_policy] if a3d is not None else [])
 
     def __call__(self) -> dict[str, Any]:
         from vbes.selector.train import train_selector
@@ -92,6 +87,5 @@ class Baselines(Stage):
 
     def rollout_baselines(self) -> dict[str, dict[str, Any]]:
         """The evaluation's closed-loop baselines this stage trained (grasp's Abstract 3D)."""
-        if self.abstract_3d is None:
-            return {}
-        return {"abstract-3d": {"kind": "sb3-policy", "params": {"checkpoint": str(self.abstract_3d_policy)}}}
+        policy = {"kind": "sb3-policy", "params": {"checkpoint": str(self.abstract_3d_policy)}}
+        return {"abstract-3d": policy} if self.abstract_3d is not None else {}

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 from vbes.config import to_dict
@@ -27,12 +26,8 @@ class Collection(Stage):
             scenes_per_configuration=ctx.scale.scenes_per_configuration,
         )
         self.store = ctx.out / "data" / "train"
-
-    def inputs(self) -> Any:
-        return {"collect": to_dict(self.config), "library": self.ctx.digest(Library)}
-
-    def outputs(self) -> list[Path]:
-        return [self.store]
+        self.inputs = {"collect": to_dict(self.config), "library": ctx.digest(Library)}
+        self.outputs = [self.store]
 
     def __call__(self) -> dict[str, Any]:
         from vbes.data.collect import collect

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import shutil
-from pathlib import Path
 from typing import Any
 
 from vbes.config import to_dict
@@ -49,17 +48,13 @@ class Evaluation(Stage):
             baselines={**ctx.get(Imitation).rollout_baselines(), **ctx.get(Baselines).rollout_baselines()},
         )
         self.folder = ctx.report_dir
-
-    def inputs(self) -> Any:
-        return {
+        self.inputs = {
             "evaluate": to_dict(self.config),
-            "selector": self.ctx.digest(Selector),
-            "baselines": self.ctx.digest(Baselines),
-            "imitation": self.ctx.digest(Imitation),
+            "selector": ctx.digest(Selector),
+            "baselines": ctx.digest(Baselines),
+            "imitation": ctx.digest(Imitation),
         }
-
-    def outputs(self) -> list[Path]:
-        return [self.folder / "index.html", self.folder / "summary.json"]
+        self.outputs = [self.folder / "index.html", self.folder / "summary.json"]
 
     def drop_stale_rollouts(self) -> None:
         """Remove rollouts of another config or of baselines since retrained: they cannot resume."""

@@ -4,7 +4,6 @@ latter on the self-supervised GRNN features of the no-fine-tuning ablation."""
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 from typing import Any
 
 from vbes.config import to_dict
@@ -34,16 +33,12 @@ class Imitation(Stage):
             for name, inputs in IMITATION_RUNS.items()
         }
         self.policies = {name: ctx.baselines_dir / name / "policy.pt" for name in self.configs}
-
-    def inputs(self) -> Any:
-        return {
+        self.inputs = {
             "runs": {k: to_dict(v) for k, v in self.configs.items()},
-            "data": self.ctx.digest(Collection),
-            "baselines": self.ctx.digest(Baselines),
+            "data": ctx.digest(Collection),
+            "baselines": ctx.digest(Baselines),
         }
-
-    def outputs(self) -> list[Path]:
-        return list(self.policies.values())
+        self.outputs = list(self.policies.values())
 
     def __call__(self) -> dict[str, Any]:
         from vbes.baselines.imitation import train_imitation

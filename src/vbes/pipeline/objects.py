@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 from typing import Any
 
 from vbes.config import to_dict
@@ -20,9 +19,7 @@ class Objects(Stage):
 
         super().__init__(ctx)
         self.config = catalogue_config(ctx.scale.catalogue)
-
-    def inputs(self) -> Any:
-        return to_dict(self.config)
+        self.inputs = to_dict(self.config)
 
     def __call__(self) -> dict[str, Any]:
         from vbes.objects.catalogue import build_catalogue
@@ -43,12 +40,7 @@ class Library(Stage):
         super().__init__(ctx)
         self.spec = library_spec(ctx.scale.library)
         self.path = ctx.out / "library.json"
-
-    def inputs(self) -> Any:
-        return dataclasses.asdict(self.spec)
-
-    def outputs(self) -> list[Path]:
-        return [self.path]
+        self.inputs, self.outputs = dataclasses.asdict(self.spec), [self.path]
 
     def __call__(self) -> dict[str, Any]:
         self.spec.save(self.path)

@@ -70,12 +70,10 @@ def training_table(out: Path, task: str) -> str:
     selector_row("V-BEs w/ 2D features", out / "baselines" / "selector-2d")
     selector_row("V-BEs w/o fine-tuning: self-supervised 3D encoder", out / "baselines" / "selector-pretrain")
     selector_row("V-BEs w/o fine-tuning: keys on the frozen encoder", out / "baselines" / "selector-keys")
-    if task == "grasp":
-        a3d, policy = _read(out / "baselines" / "abstract-3d" / "summary.json"), out / "baselines" / "abstract-3d"
-        label = "Abstract 3D (TD3 + HER + demonstrations)"
-    else:
-        policy = resolve("zoo:push/generalist")
-        a3d, label = _read(policy / "summary.json"), "Abstract 3D (the push generalist, zoo)"
+    grasp = task == "grasp"
+    policy = out / "baselines" / "abstract-3d" if grasp else resolve("zoo:push/generalist")
+    label = "Abstract 3D (TD3 + HER + demonstrations)" if grasp else "Abstract 3D (the push generalist, zoo)"
+    a3d = _read(policy / "summary.json")
     if a3d is not None:
         n = _sb3_parameters(policy)
         seconds = a3d.get("wall_s_this_run") or 0

@@ -1,15 +1,10 @@
 """``vbes reproduce --task grasp|push --scale tiny|small|paper``: the whole pipeline.
 
-Stages, in order (one module each in :mod:`vbes.pipeline`): objects (the catalogue, validated
-in simulation) -> library (the behavior spec; push uses the model zoo's trained policies) ->
-collection (the training scene store) -> selector (validated on a held-out share of the
-*training* objects, so the test objects stay unseen until the evaluation) -> baselines (the
-selector ablations of Table 1 on the same data; for grasp the Abstract 3D policy) -> imitation
-(the BC + DAgger baselines) -> evaluation (rollouts on the test objects from the training rig
-and an unseen rig) -> report. Each recorded stage writes ``stages/<name>.json`` with the
-digest of its config and inputs; a rerun skips a stage whose record matches and whose outputs
-exist, and the collection, selector training and rollouts resume inside a stage after an
-interruption. The scales are :mod:`vbes.pipeline.scales`.
+Runs :data:`STAGES` in order (objects, library, collection, selector, baselines, imitation,
+evaluation, report), one module each in :mod:`vbes.pipeline`; a rerun skips the stages whose
+records match (:mod:`vbes.pipeline.stage`), and the collection, selector training and rollouts
+resume inside a stage after an interruption. The scales are :mod:`vbes.pipeline.scales`.
+The names the one reproduce.py held before the stage modules stay importable from here (F401).
 """
 
 from __future__ import annotations
@@ -18,32 +13,15 @@ from pathlib import Path
 from typing import Any
 
 from vbes.files import claim_folder, mark_folder
-from vbes.pipeline.baselines import AblationRun, Baselines, ablation_runs
+from vbes.pipeline.baselines import AblationRun, Baselines, ablation_runs  # noqa: F401
 from vbes.pipeline.collection import Collection
-from vbes.pipeline.evaluation import TABLE_POLICIES, Evaluation
-from vbes.pipeline.imitation import IMITATION_RUNS, Imitation
+from vbes.pipeline.evaluation import TABLE_POLICIES, Evaluation  # noqa: F401
+from vbes.pipeline.imitation import IMITATION_RUNS, Imitation  # noqa: F401
 from vbes.pipeline.objects import Library, Objects
-from vbes.pipeline.report import Report, training_table
-from vbes.pipeline.scales import SCALES, Scale, scale_of
+from vbes.pipeline.report import Report, training_table  # noqa: F401
+from vbes.pipeline.scales import SCALES, Scale, scale_of  # noqa: F401
 from vbes.pipeline.selector import Selector
 from vbes.pipeline.stage import Context, Pipeline, Stage
-
-__all__ = [
-    "IMITATION_RUNS",
-    "RUN_ENTRIES",
-    "RUN_KIND",
-    "SCALES",
-    "STAGES",
-    "TABLE_POLICIES",
-    "AblationRun",
-    "Pipeline",
-    "Scale",
-    "ablation_runs",
-    "is_reproduce_run",
-    "reproduce",
-    "scale_of",
-    "training_table",
-]
 
 #: The kind of a run folder (see :func:`vbes.files.claim_folder`).
 RUN_KIND = "reproduce run"

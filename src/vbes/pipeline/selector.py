@@ -6,7 +6,6 @@ until the evaluation.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from vbes.config import to_dict
@@ -27,12 +26,8 @@ class Selector(Stage):
         self.config = ctx.scale.selector
         self.folder = ctx.out / "selector"
         self.checkpoint = self.folder / "best.pt"
-
-    def inputs(self) -> Any:
-        return {"train": to_dict(self.config), "data": self.ctx.digest(Collection)}
-
-    def outputs(self) -> list[Path]:
-        return [self.checkpoint]
+        self.inputs = {"train": to_dict(self.config), "data": ctx.digest(Collection)}
+        self.outputs = [self.checkpoint]
 
     def data(self) -> DataSplits:
         """The scene store split as this selector trains on it (the ablations train on it too)."""

@@ -47,8 +47,7 @@ class Pipeline:
         print(f"[reproduce] {name}: running")
         start = time.perf_counter()
         result = run()
-        seconds = round(time.perf_counter() - start, 1)
-        record = {"digest": key, "inputs": inputs, "result": result, "seconds": seconds}
+        record = {"digest": key, "inputs": inputs, "result": result, "seconds": round(time.perf_counter() - start, 1)}
         atomic_write_bytes(path, json.dumps(record, indent=1, default=str).encode())
         self.records[name] = record
         print(f"[reproduce] {name}: done in {record['seconds']:.0f} s")
@@ -91,29 +90,25 @@ class Context:
     def run(self, stage: type[Stage]) -> Any:
         """Set up ``stage`` for this run, run it unless its record is up to date, and keep it."""
         made = stage(self)
-        result = made() if not made.recorded else self.pipeline.stage(made.name, made.inputs(), made.outputs(), made)
+        result = made() if not made.recorded else self.pipeline.stage(made.name, made.inputs, made.outputs, made)
         self.done[made.name] = made
         return result
 
 
 class Stage:
     """One step of the pipeline. A subclass builds its configs and output paths from the
-    context (and earlier stages) in ``__init__``; later stages read them from there."""
+    context (and earlier stages) in ``__init__``, where later stages read them, and sets there
+    ``inputs``, what its digest covers (its configs and the digests of the stages it reads), and
+    ``outputs``, what must exist for a matching record to skip it."""
 
     name: ClassVar[str]
     recorded: ClassVar[bool] = True
     """Whether the stage keeps a record and is skipped when it matches (False: always runs)."""
+    inputs: Any = {}
+    outputs: list[Path] = []
 
     def __init__(self, ctx: Context):
         self.ctx = ctx
-
-    def inputs(self) -> Any:
-        """What the stage's digest covers: its configs and the digests of the stages it reads."""
-        return {}
-
-    def outputs(self) -> list[Path]:
-        """What must exist for a matching record to skip the stage."""
-        return []
 
     def __call__(self) -> Any:
         """The work; its JSON-able result goes into the record."""
