@@ -11,9 +11,10 @@ from dataclasses import dataclass
 
 import pytest
 
+from flag_checks import assert_help_is_the_docstring_then_the_default, outcome, subparser
 from vbes import cli
 from vbes.commands.data import COLLECT_FLAGS
-from vbes.commands.flags import ConfigFlags, Flag, field_docs, plain
+from vbes.commands.flags import ConfigFlags, Flag
 from vbes.commands.library import TRAIN_PUSH_FLAGS
 from vbes.config import ConfigError, deep_merge, from_dict, read_json, to_dict
 from vbes.data.plan import CollectConfig
@@ -115,13 +116,6 @@ def old_collect_config(args) -> CollectConfig:
     )
 
 
-def subparser(*names: str) -> argparse.ArgumentParser:
-    parser = cli.build_parser()
-    for name in names:
-        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[name]
-    return parser
-
-
 @pytest.fixture
 def built(monkeypatch, tmp_path):
     """Run ``vbes ARGV`` in tmp_path with train_push and collect replaced by recorders: the config the
@@ -149,13 +143,6 @@ def built(monkeypatch, tmp_path):
         return to_dict(seen.pop())
 
     return run
-
-
-def outcome(build, args) -> dict | str:
-    try:
-        return to_dict(build(args))
-    except ConfigError as err:
-        return f"refused: {err}"
 
 
 # -- train-push -------------------------------------------------------------------------------
@@ -358,12 +345,7 @@ def test_collect_bad_values_print_one_line_naming_the_flag(argv, line, tmp_path,
     [(TRAIN_PUSH_FLAGS, PushTrainConfig, ("library", "train-push")), (COLLECT_FLAGS, CollectConfig, ("collect",))],
 )
 def test_help_is_the_field_docstring_then_the_default(flags, config, names):
-    parser = subparser(*names)
-    actions = {a.option_strings[0]: a for a in parser._actions}
-    for flag in flags.flags:
-        default = getattr(config(), flag.field)
-        assert str(actions[flag.option].help) == f"{plain(field_docs(config)[flag.field])} (default: {default})"
-    assert parser.format_help()  # renders, lazy metavars with nargs included
+    assert_help_is_the_docstring_then_the_default(flags, config, names)
 
 
 def test_help_pages_read_as_before():

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import pytest
 
+from flag_checks import assert_help_is_the_docstring_then_the_default, outcome, subparser
 from vbes import cli
 from vbes.baselines.imitation import ImitationConfig
 from vbes.commands import evaluation
 from vbes.commands.baselines import IMITATION_FLAGS
 from vbes.commands.evaluation import EVAL_FLAGS
-from vbes.commands.flags import field_docs, plain
 from vbes.config import ConfigError, from_dict, read_json, to_dict
 from vbes.evaluation.online import EvalConfig
 
@@ -139,20 +139,6 @@ def built(monkeypatch, tmp_path):
         raise AssertionError("the command did not run")
 
     return run
-
-
-def outcome(build, args) -> dict | str:
-    try:
-        return to_dict(build(args))
-    except ConfigError as err:
-        return f"refused: {err}"
-
-
-def subparser(*names: str) -> argparse.ArgumentParser:
-    parser = cli.build_parser()
-    for name in names:
-        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[name]
-    return parser
 
 
 # -- train imitation ---------------------------------------------------------------------------
@@ -310,9 +296,4 @@ def test_evaluate_bad_values_print_one_line_naming_the_flag(argv, line, tmp_path
     [(IMITATION_FLAGS, ImitationConfig, ("train", "imitation")), (EVAL_FLAGS, EvalConfig, ("evaluate",))],
 )
 def test_help_is_the_field_docstring_then_the_default(flags, config, names):
-    parser = subparser(*names)
-    actions = {a.option_strings[0]: a for a in parser._actions}
-    for flag in flags.flags:
-        default = getattr(config(), flag.field)
-        assert str(actions[flag.option].help) == f"{plain(field_docs(config)[flag.field])} (default: {default})"
-    assert parser.format_help()
+    assert_help_is_the_docstring_then_the_default(flags, config, names)
