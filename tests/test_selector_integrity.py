@@ -8,6 +8,7 @@ have the same name and behavior names and differ in one pusher's margin."""
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -295,3 +296,23 @@ def test_pictures_never_write_into_a_store_or_other_files_unasked(stores, tmp_pa
     assert pictures(run) == 2
     assert "(selector run)" in error_line(capsys)
     assert pictures(run, "--overwrite") == 0 and output_kind(run) == "selector run"
+
+
+def test_a_resume_on_other_scenes_of_the_same_library_is_refused_unless_allowed(stores, tmp_path, capsys):
+    """The checkpoint records the collection plans it trained and validated on; a resume on a
+    store of other scenes (here: a copy whose header names another plan) would mix two runs."""
+    a, run = stores["a"], tmp_path / "run"
+    other = tmp_path / "other"
+    shutil.copytree(a, other)
+    meta = json.loads((other / "zarr.json").read_text())
+    meta["attributes"]["vbes_data"]["plan_digest"] = "another-plan"
+    (other / "zarr.json").write_text(json.dumps(meta))
+    assert train(a, run) == 0
+    plans = load_checkpoint(run / "checkpoint.pt")["data_plans"]
+    assert plans["train"] == plans["val"] and len(plans["train"]) == 1
+    assert train(other, run, "--steps", "3") == 2
+    assert "resumed with another config: data (collection plans): {'train'" in error_line(capsys)
+    assert load_checkpoint(run / "checkpoint.pt")["step"] == 2
+    assert train(other, run, "--steps", "3", "--allow-config-change") == 0
+    changes = load_checkpoint(run / "checkpoint.pt")["config_changes"]
+    assert changes[-1]["changed"]["data (collection plans)"][1]["train"] == ["another-plan"]

@@ -281,9 +281,13 @@ def open_data(
                     "(it would validate on the training scenes); collect the validation scenes apart"
                 )
         count = min(views, *(int(s.header["views"]) for s in train + val))
-        return _splits(_datasets(train, None, count, seed), _datasets(val, None, count, seed + 1), train[0])
+        plans = {"train": _plans(train), "val": _plans(val)}
+        return _splits(_datasets(train, None, count, seed), _datasets(val, None, count, seed + 1), train[0], plans)
     count = min(views, *(int(s.header["views"]) for s in train))
-    splits: Any = _splits(_datasets(train, "train", count, seed), _datasets(train, "test", count, seed + 1), train[0])
+    plans = {"train": _plans(train), "val": _plans(train)}
+    splits: Any = _splits(
+        _datasets(train, "train", count, seed), _datasets(train, "test", count, seed + 1), train[0], plans
+    )
     if len(splits.val) == 0:
         kept, held = split_by_object(splits.train.objects, val_fraction, seed)
         # a dataset of its own: training's set_epoch must not redraw the validation views
@@ -376,9 +380,13 @@ def _datasets(stores: list[Any], split: str | None, views: int, seed: int) -> Sc
     return sets[0] if len(sets) == 1 else Concat(sets)
 
 
-def _splits(train: SceneSource, val: SceneSource, first: Any) -> DataSplits:
+def _splits(train: SceneSource, val: SceneSource, first: Any, plans: dict[str, list[str]]) -> DataSplits:
     digest = first.header.get("library_digest")
-    return DataSplits(train, val, list(first.behaviors), first.library.name, first.library, digest)
+    return DataSplits(train, val, list(first.behaviors), first.library.name, first.library, digest, plans)
+
+
+def _plans(stores: list[Any]) -> list[str]:
+    return sorted(str(s.header.get("plan_digest")) for s in stores)
 
 
 def mirror_item(item: dict[str, Any], y0: float, perm: Sequence[int]) -> dict[str, Any]:

@@ -38,6 +38,9 @@ class DataSplits:
     digest: dict[str, Any] | None = None
     """The library's identity by content (:func:`vbes.behaviors.base.library_digest`): the stores'
     own where they carry one, else computed from ``spec`` (None where neither can be had)."""
+    plans: dict[str, list[str]] | None = None
+    """The collection plan digests of the ``train`` and ``val`` stores (None for scenes from
+    the simulator): a resumed run must train on the same data."""
 
     def __post_init__(self) -> None:
         if self.digest is None and self.spec is not None:

@@ -249,12 +249,18 @@ class _Run:
             diff = first_difference(old.model, self.config.model)
             raise ConfigError(f"{self.ckpt_path}: written by another config ({diff}); use another --out")
         refused = refused_changes(old, self.config)
+        have, asked = resume.get("data_plans"), self.data.plans
+        other_data = have is not None and asked is not None and have != asked
+        if other_data:  # the same library, other scenes: a resume would mix two runs
+            refused["data (collection plans)"] = [have, asked]
         if refused and not allow_config_change:
             raise ConfigError(
                 f"{self.ckpt_path}: resumed with another config: {_describe(refused, 'in the checkpoint', 'asked')}; "
                 "pass --allow-config-change to continue with it, or use another --out"
             )
         self.changed = config_differences(old, self.config)
+        if other_data:
+            self.changed["data (collection plans)"] = [have, asked]
 
     def train_step(self) -> dict[str, float]:
         """One optimizer step on the batch of this step (drawn by a generator seeded by the step)."""
@@ -331,6 +337,7 @@ class _Run:
             best=self.best,
             history=self.history,
             config_changes=self.config_changes,
+            data_plans=self.data.plans,
         )
 
 
