@@ -5,10 +5,14 @@ say how close the selector runs to what the machine does."""
 
 from __future__ import annotations
 
+from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
+from torch.profiler import ProfilerActivity, profile, record_function
 
 from vbes.bench.timing import compare
 from vbes.perception.grnn import standard_convolutions
@@ -41,8 +45,20 @@ def count_flops(fn) -> float:
     return float(counter.get_total_flops())
 
 
-def bench_selector(preset: str = "small", steps: int = 10, rounds: int = 3, scenes: int = 2) -> dict:
-    """Measure one preset on simulator scenes (rendered once, 8 views each)."""
+@dataclass
+class Setup:
+    """A preset's net and optimizer, one synthetic batch, and the callables the bench runs."""
+
+    config: Any
+    net: SelectorNet
+    new_batch: Callable[[], Any]
+    train_step: Callable[[Any], None]
+    infer: Callable[[], None]
+    infer_raw: Callable[[], None]
+
+
+def setup(preset: str, scenes: int = 2) -> Setup:
+    """Build one preset on simulator scenes (rendered once, 8 views each)."""
     from vbes.selector.simdata import SimSceneConfig, sim_splits
 
     config = get_preset(preset)
@@ -52,22 +68,41 @@ def bench_selector(preset: str = "small", steps: int = 10, rounds: int = 3, scen
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
     rng = np.random.default_rng(0)
     items = [data.train[i % len(data.train)] for i in range(config.batch_size)]
-    batch = to_batch(collate(items), config.input_views, config.target_views, rng, others=config.view_consistency)
 
-    def train_step() -> None:
+    def new_batch():
+        with record_function("vbes/data"):
+            return to_batch(
+                collate(items), config.input_views, config.target_views, rng, others=config.view_consistency
+            )
+
+    def train_step(batch) -> None:
         terms = losses(net, net.forward_batch(batch, config.mode), batch, config.loss)
-        optimizer.zero_grad(set_to_none=True)
-        terms["total"].backward()
-        optimizer.step()
+        with record_function("vbes/backward"):
+            optimizer.zero_grad(set_to_none=True)
+            terms["total"].backward()
+        with record_function("vbes/optimizer"):
+            optimizer.step()
 
     selector = Selector(net, config, data.library)
     views = {k: data.train[0][k][:3] for k in ("rgb", "depth", "intrinsics", "world_T_cam")}
+    return Setup(
+        config,
+        net,
+        new_batch,
+        train_step,
+        lambda: selector.predict(views),
+        lambda: selector.predict(views, box_source="detector"),
+    )
 
-    def infer() -> None:
-        selector.predict(views)
 
-    def infer_raw() -> None:
-        selector.predict(views, box_source="detector")
+def bench_selector(preset: str = "small", steps: int = 10, rounds: int = 3, scenes: int = 2) -> dict:
+    """Measure one preset on simulator scenes (rendered once, 8 views each)."""
+    s = setup(preset, scenes)
+    config, net, infer, infer_raw = s.config, s.net, s.infer, s.infer_raw
+    batch = s.new_batch()
+
+    def train_step() -> None:
+        s.train_step(batch)
 
     a = torch.randn(MATMUL_N, MATMUL_N)
 
@@ -123,3 +158,112 @@ def format_results(result: dict) -> str:
     for r in result["rows"][1:]:
         lines.append(f"{r.name}: {r.gflops_per_s / base:.0%} of the matmul rate")
     return "\n".join(lines)
+
+
+#: The parts of the selector scoped by ``record_function("vbes/<part>")``, in the order of a step.
+PARTS = (
+    "data",
+    "lift",
+    "encoder3d",
+    "crop",
+    "heads/occupancy",
+    "heads/view",
+    "heads/detector",
+    "heads/keys",
+    "boxes",
+    "losses",
+    "backward",
+    "optimizer",
+)
+
+
+@dataclass
+class Part:
+    name: str
+    ms: float  # per step
+    percent: float  # of the step
+    top: list[tuple[str, float]]  # (aten op, self ms per step), the 3 largest
+
+
+def breakdown(prof: Any, calls: int) -> dict:
+    """Per part (the innermost ``vbes/`` scope around each event) the self CPU time of its events,
+    per step of ``vbes/step`` scopes; unscoped time inside a step is the part ``other``."""
+    own: dict[str, float] = defaultdict(float)
+    ops: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
+    step_us = 0.0
+    for e in prof.events():
+        if e.name == "vbes/step":
+            step_us += e.cpu_time_total
+        scope = e
+        while scope is not None and not scope.name.startswith("vbes/"):
+            scope = scope.cpu_parent
+        if scope is None:
+            continue  # outside the profiled steps
+        part = "other" if scope.name == "vbes/step" else scope.name.removeprefix("vbes/")
+        own[part] += e.self_cpu_time_total
+        if e.name.startswith("aten::"):
+            ops[part][e.name] += e.self_cpu_time_total
+    step_ms = step_us / 1000 / calls
+
+    def ms(us: float) -> float:
+        return us / 1000 / calls
+
+    names = [p for p in PARTS if p in own] + sorted(set(own) - set(PARTS) - {"other"}) + ["other"]
+    parts = [
+        Part(
+            p,
+            ms(own[p]),
+            100 * ms(own[p]) / step_ms,
+            [(op, ms(t)) for op, t in sorted(ops[p].items(), key=lambda kv: -kv[1])[:3]],
+        )
+        for p in names
+    ]
+    totals: dict[str, float] = defaultdict(float)
+    for per_part in ops.values():
+        for op, t in per_part.items():
+            totals[op] += t
+    top = [(op, ms(t), 100 * ms(t) / step_ms) for op, t in sorted(totals.items(), key=lambda kv: -kv[1])[:10]]
+    return {"step_ms": step_ms, "calls": calls, "parts": parts, "top": top}
+
+
+def profile_selector(preset: str = "small", steps: int = 3, scenes: int = 2) -> dict:
+    """``steps`` training steps (a fresh batch each) and ``steps`` 3-view inferences under
+    ``torch.profiler`` (CPU), each broken down by :func:`breakdown`."""
+    s = setup(preset, scenes)
+    steps = max(1, steps)
+
+    def train() -> None:
+        s.train_step(s.new_batch())
+
+    result = {"preset": preset, "threads": torch.get_num_threads(), "batch_size": s.config.batch_size}
+    for name, fn in (("train", train), ("infer", s.infer)):
+        fn()  # warm-up, outside the profile
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for _ in range(steps):
+                with record_function("vbes/step"):
+                    fn()
+        result[name] = breakdown(prof, steps)
+    return result
+
+
+def format_profile(result: dict) -> str:
+    lines = []
+    what = {
+        "train": f"training step (batch {result['batch_size']}, fresh batch each)",
+        "infer": "inference, 3 views (+ detector, depth refinement)",
+    }
+    for name in ("train", "infer"):
+        r = result[name]
+        lines.append(
+            f"{what[name]}, preset {result['preset']}, {result['threads']} threads: "
+            f"{r['step_ms']:.1f} ms/step over {r['calls']} profiled steps"
+        )
+        lines.append(f"  {'part':<16} {'ms/step':>9} {'%':>6}  top aten ops (self ms/step)")
+        for p in r["parts"]:
+            top = ", ".join(f"{op.removeprefix('aten::')} {t:.1f}" for op, t in p.top)
+            lines.append(f"  {p.name:<16} {p.ms:>9.1f} {p.percent:>5.1f}%  {top}")
+        lines.append("  top 10 aten ops by self CPU time:")
+        for op, t, pct in r["top"]:
+            lines.append(f"    {op:<40} {t:>9.1f} ms/step {pct:>5.1f}%")
+        lines.append("")
+    return "\n".join(lines).rstrip()

@@ -281,10 +281,13 @@ def _cmd_selector_pictures(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench_selector(args: argparse.Namespace) -> int:
-    from vbes.bench.selector import bench_selector, format_results
+    from vbes.bench.selector import bench_selector, format_profile, format_results, profile_selector
 
     _threads(args)
-    print(format_results(bench_selector(args.preset, args.steps, args.rounds)))
+    if args.profile:
+        print(format_profile(profile_selector(args.preset, args.steps or 3)))
+    else:
+        print(format_results(bench_selector(args.preset, args.steps or 10, args.rounds)))
     return 0
 
 
@@ -464,7 +467,13 @@ def add_bench(bench_sub: Any) -> None:
     b.add_argument(
         "--preset", choices=["tiny", "small", "paper"], default="small", help="config preset (default: small)"
     )
-    b.add_argument("--steps", type=int, default=10, help="timed training steps per round (default: 10)")
+    b.add_argument("--steps", type=int, default=None, help="timed training steps per round (default: 10; --profile: 3)")
+    b.add_argument(
+        "--profile",
+        action="store_true",
+        help="instead: profile training steps and 3-view inferences (torch.profiler, CPU) and print where the "
+        "time goes per part of the selector (lift, 3D encoder, crops, heads, losses, backward, optimizer, data)",
+    )
     b.add_argument("--rounds", type=int, default=3, help="alternating rounds (default: 3)")
     _threads_option(b)
     b.set_defaults(func=_cmd_bench_selector)

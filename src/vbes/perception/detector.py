@@ -16,6 +16,7 @@ import numpy as np
 import torch
 import torch.nn.functional as nnf
 from torch import Tensor, nn
+from torch.profiler import record_function
 
 from vbes.config import require
 from vbes.perception.geometry import VoxelGrid, unproject_depth
@@ -65,7 +66,8 @@ class DetectorHead(nn.Module):
         )
 
     def forward(self, features: Tensor) -> Tensor:
-        return self.net(features)
+        with record_function("vbes/heads/detector"):
+            return self.net(features)
 
 
 def _cell_units(grid: VoxelGrid, ref: Tensor) -> tuple[Tensor, Tensor]:

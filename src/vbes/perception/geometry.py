@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as nnf
 from torch import Tensor
+from torch.profiler import record_function
 
 
 def invert_transform(a_T_b: Tensor) -> Tensor:
@@ -253,28 +254,29 @@ def lift_views(
     projects inside the image with a z-depth smaller than the depth there minus ``tolerance``
     (it lies between the camera and the surface), *unseen* otherwise.
     """
-    b, s, h, w = depth.shape
-    points, valid = unproject_depth(depth, K, world_T_cam)
-    values = None if features is None else features.flatten(-2).transpose(-1, -2)
-    counts, sums = voxelize(points, valid, grid, values)
-    occupied = (counts > 0).to(depth.dtype)
-    if sums is None:
-        feats = torch.zeros(b, s, 0, *grid.shape, dtype=depth.dtype, device=depth.device)
-    else:
-        feats = sums / counts.clamp(min=1.0)
+    with record_function("vbes/lift"):
+        b, s, h, w = depth.shape
+        points, valid = unproject_depth(depth, K, world_T_cam)
+        values = None if features is None else features.flatten(-2).transpose(-1, -2)
+        counts, sums = voxelize(points, valid, grid, values)
+        occupied = (counts > 0).to(depth.dtype)
+        if sums is None:
+            feats = torch.zeros(b, s, 0, *grid.shape, dtype=depth.dtype, device=depth.device)
+        else:
+            feats = sums / counts.clamp(min=1.0)
 
-    centers = grid.centers(depth.device).reshape(1, 1, -1, 3)
-    uvz = project(K, world_T_cam, centers.expand(b, s, -1, -1))
-    u, v, z = uvz.unbind(-1)
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (z > 1e-6)
-    col = torch.clamp(torch.floor(u), 0, w - 1).long()
-    row = torch.clamp(torch.floor(v), 0, h - 1).long()
-    surface = torch.gather(depth.reshape(b, s, h * w), 2, row * w + col)
-    tol = surface_tolerance(grid) if tolerance is None else tolerance
-    surface = torch.where(torch.isfinite(surface) & (surface > 0), surface, torch.full_like(surface, math.inf))
-    free = (inside & (z < surface - tol)).to(depth.dtype).reshape(b, s, 1, *grid.shape)
-    free = free * (1.0 - occupied)
-    return Lifted(occupied=occupied, free=free, features=feats)
+        centers = grid.centers(depth.device).reshape(1, 1, -1, 3)
+        uvz = project(K, world_T_cam, centers.expand(b, s, -1, -1))
+        u, v, z = uvz.unbind(-1)
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (z > 1e-6)
+        col = torch.clamp(torch.floor(u), 0, w - 1).long()
+        row = torch.clamp(torch.floor(v), 0, h - 1).long()
+        surface = torch.gather(depth.reshape(b, s, h * w), 2, row * w + col)
+        tol = surface_tolerance(grid) if tolerance is None else tolerance
+        surface = torch.where(torch.isfinite(surface) & (surface > 0), surface, torch.full_like(surface, math.inf))
+        free = (inside & (z < surface - tol)).to(depth.dtype).reshape(b, s, 1, *grid.shape)
+        free = free * (1.0 - occupied)
+        return Lifted(occupied=occupied, free=free, features=feats)
 
 
 def occupancy_target(depth: Tensor, K: Tensor, world_T_cam: Tensor, grid: VoxelGrid) -> tuple[Tensor, Tensor]:
@@ -372,7 +374,8 @@ def crop(
 ) -> Tensor:
     """Trilinear crop of ``volume [B, C, Z, Y, X]`` (on ``grid``) to a fixed-size box around each
     of ``centers [B, 3]``: ``[B, C, *out]`` (zeros where the box leaves the grid)."""
-    return grid.sample(volume, crop_points(centers, size, out))
+    with record_function("vbes/crop"):
+        return grid.sample(volume, crop_points(centers, size, out))
 
 
 def image_crops(
@@ -383,16 +386,17 @@ def image_crops(
     metres span at the centre's depth (``fx * size / z`` pixels wide), so a crop shows the same
     stretch of the scene from every distance. Also returns the centres' depths ``[B, S]``
     (zeros outside the image)."""
-    b, s, c, h, w = images.shape
-    uvz = project(K, world_T_cam, centers[:, None, None, :].expand(b, s, 1, 3))[:, :, 0]  # B x S x 3
-    z = uvz[..., 2].clamp(min=1e-3)
-    half_u = 0.5 * K[..., 0, 0] * size / z  # pixels, B x S
-    half_v = 0.5 * K[..., 1, 1] * size / z
-    steps = (torch.arange(out, device=images.device, dtype=images.dtype) + 0.5) / out * 2.0 - 1.0  # -1..1
-    u = uvz[..., 0, None] + steps * half_u[..., None]  # B x S x out
-    v = uvz[..., 1, None] + steps * half_v[..., None]
-    gx = (u / w * 2.0 - 1.0)[:, :, None, :].expand(b, s, out, out)  # align_corners=False pixel frame
-    gy = (v / h * 2.0 - 1.0)[:, :, :, None].expand(b, s, out, out)
-    grid = torch.stack([gx, gy], dim=-1).reshape(b * s, out, out, 2)
-    crops = nnf.grid_sample(images.reshape(b * s, c, h, w), grid, mode="bilinear", align_corners=False)
-    return crops.reshape(b, s, c, out, out), uvz[..., 2]
+    with record_function("vbes/crop"):
+        b, s, c, h, w = images.shape
+        uvz = project(K, world_T_cam, centers[:, None, None, :].expand(b, s, 1, 3))[:, :, 0]  # B x S x 3
+        z = uvz[..., 2].clamp(min=1e-3)
+        half_u = 0.5 * K[..., 0, 0] * size / z  # pixels, B x S
+        half_v = 0.5 * K[..., 1, 1] * size / z
+        steps = (torch.arange(out, device=images.device, dtype=images.dtype) + 0.5) / out * 2.0 - 1.0  # -1..1
+        u = uvz[..., 0, None] + steps * half_u[..., None]  # B x S x out
+        v = uvz[..., 1, None] + steps * half_v[..., None]
+        gx = (u / w * 2.0 - 1.0)[:, :, None, :].expand(b, s, out, out)  # align_corners=False pixel frame
+        gy = (v / h * 2.0 - 1.0)[:, :, :, None].expand(b, s, out, out)
+        grid = torch.stack([gx, gy], dim=-1).reshape(b * s, out, out, 2)
+        crops = nnf.grid_sample(images.reshape(b * s, c, h, w), grid, mode="bilinear", align_corners=False)
+        return crops.reshape(b, s, c, out, out), uvz[..., 2]

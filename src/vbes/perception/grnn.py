@@ -18,6 +18,7 @@ from typing import Literal
 import torch
 import torch.nn.functional as nnf
 from torch import Tensor, nn
+from torch.profiler import record_function
 
 from vbes.config import require
 from vbes.perception.geometry import VoxelGrid, fuse_views, lift_views
@@ -166,23 +167,24 @@ class GRNN(nn.Module):
     ) -> SceneFeatures:
         """``rgb [B, S, 3, H, W]`` in [0, 1], ``depth [B, S, H, W]``, ``K [B, S, 3, 3]``,
         ``world_T_cam [B, S, 4, 4]``, optional ``view_mask [B, S]``."""
-        x, observed = self.lift(rgb, depth, K, world_T_cam)
-        b, s = x.shape[:2]
-        factor = self.config.downsample
-        if self.config.fusion == "input":
-            fused, weight = fuse_views(x, observed, view_mask)
-            seen = (weight > 0).to(x.dtype)
-            feats = self.encoder(fused)
+        with record_function("vbes/encoder3d"):
+            x, observed = self.lift(rgb, depth, K, world_T_cam)
+            b, s = x.shape[:2]
+            factor = self.config.downsample
+            if self.config.fusion == "input":
+                fused, weight = fuse_views(x, observed, view_mask)
+                seen = (weight > 0).to(x.dtype)
+                feats = self.encoder(fused)
+                if factor > 1:
+                    seen = nnf.max_pool3d(seen, factor)
+                return SceneFeatures(feats * _near(seen), self.feature_grid, seen)
+            feats = self.encoder(x.flatten(0, 1))
+            weights = observed.flatten(0, 1)
             if factor > 1:
-                seen = nnf.max_pool3d(seen, factor)
-            return SceneFeatures(feats * _near(seen), self.feature_grid, seen)
-        feats = self.encoder(x.flatten(0, 1))
-        weights = observed.flatten(0, 1)
-        if factor > 1:
-            weights = nnf.avg_pool3d(weights, factor)
-        weights = _near(weights)
-        fused, total = fuse_views(feats.unflatten(0, (b, s)), weights.unflatten(0, (b, s)), view_mask)
-        return SceneFeatures(nnf.normalize(fused, dim=1), self.feature_grid, total)
+                weights = nnf.avg_pool3d(weights, factor)
+            weights = _near(weights)
+            fused, total = fuse_views(feats.unflatten(0, (b, s)), weights.unflatten(0, (b, s)), view_mask)
+            return SceneFeatures(nnf.normalize(fused, dim=1), self.feature_grid, total)
 
 
 def _near(weights: Tensor) -> Tensor:

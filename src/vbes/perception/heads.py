@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as nnf
 from torch import Tensor, nn
+from torch.profiler import record_function
 
 from vbes.config import require
 from vbes.perception.geometry import VoxelGrid, project_grid
@@ -35,7 +36,8 @@ class OccupancyHead(nn.Module):
         self.conv = Conv3d(feature_dim, 1, 3, padding=1)
 
     def forward(self, features: Tensor) -> Tensor:
-        return self.conv(features)
+        with record_function("vbes/heads/occupancy"):
+            return self.conv(features)
 
 
 def occupancy_iou(logits: Tensor, occupied: Tensor, free: Tensor, region: Tensor | None = None) -> Tensor:
@@ -90,9 +92,10 @@ class ViewPredictionHead(nn.Module):
     ) -> Tensor:
         """RGB in [0, 1], ``[B, 3, h, w]``, of query cameras ``K [B, 3, 3]``, ``world_T_cam [B, 4, 4]``
         whose native images are ``image_size`` (H, W)."""
-        cfg = self.config
-        rays = project_grid(features, grid, K, world_T_cam, image_size, cfg.size, cfg.planes)
-        return torch.sigmoid(self.decoder(rays.flatten(1, 2)))
+        with record_function("vbes/heads/view"):
+            cfg = self.config
+            rays = project_grid(features, grid, K, world_T_cam, image_size, cfg.size, cfg.planes)
+            return torch.sigmoid(self.decoder(rays.flatten(1, 2)))
 
 
 def view_target(rgb: Tensor, size: tuple[int, int]) -> Tensor:

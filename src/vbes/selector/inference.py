@@ -19,6 +19,7 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
+from torch.profiler import record_function
 
 from vbes.config import ConfigError
 from vbes.perception.detector import Boxes, box_from_depth, decode, refine_with_depth
@@ -100,12 +101,13 @@ class Selector:
         as they are; ``"depth"``: the classical box from depth (the detector if that finds none).
         A 2D-feature network has no detector: it always takes the box from depth."""
         start = time.perf_counter()
-        arrays = views_from_list(views) if not isinstance(views, Mapping) else views
-        rgb, depth, K, pose = (np.asarray(arrays[k]) for k in ("rgb", "depth", "intrinsics", "world_T_cam"))
-        check_views(rgb, depth, K, pose)
-        device = next(self.net.parameters()).device
-        batch = view_batch(*(torch.from_numpy(np.ascontiguousarray(a))[None] for a in (rgb, depth, K, pose)))
-        batch = batch.to(device)
+        with record_function("vbes/data"):
+            arrays = views_from_list(views) if not isinstance(views, Mapping) else views
+            rgb, depth, K, pose = (np.asarray(arrays[k]) for k in ("rgb", "depth", "intrinsics", "world_T_cam"))
+            check_views(rgb, depth, K, pose)
+            device = next(self.net.parameters()).device
+            batch = view_batch(*(torch.from_numpy(np.ascontiguousarray(a))[None] for a in (rgb, depth, K, pose)))
+            batch = batch.to(device)
         scene = self.net.encode(batch)
         detections = None
         if box is not None:
@@ -120,11 +122,14 @@ class Selector:
                 found = box_from_depth(batch.depth[0], batch.K[0], batch.world_T_cam[0], memory, self._table_z)
                 source = "depth"
             if found is None and self.net.has_3d:
-                detections = decode(self.net.detector(scene.features), scene.grid, self.net.config.detector)[0]
-                source = "detector"
-                if box_source == "detector+depth":
-                    v = (batch.depth[0], batch.K[0], batch.world_T_cam[0])
-                    detections, source = refine_with_depth(detections, *v, self.net.memory, self._table_z), box_source
+                out = self.net.detector(scene.features)
+                with record_function("vbes/boxes"):
+                    detections = decode(out, scene.grid, self.net.config.detector)[0]
+                    source = "detector"
+                    if box_source == "detector+depth":
+                        v = (batch.depth[0], batch.K[0], batch.world_T_cam[0])
+                        memory, table_z = self.net.memory, self._table_z
+                        detections, source = refine_with_depth(detections, *v, memory, table_z), box_source
                 found = detections
             if found is None:  # nothing above the table: score the table centre
                 center, half, source = np.asarray(self.net.config.table_top_center), np.zeros(3), "table"

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as nnf
 from torch import Tensor, nn
+from torch.profiler import record_function
 
 from vbes.config import ConfigError
 from vbes.perception.detector import DetectorHead, detector_loss
@@ -35,7 +36,8 @@ class BehaviorKeys(nn.Module):
 
     def forward(self, features: Tensor) -> Tensor:
         """Logits ``[B, K]`` of object features ``[B, *shape]``."""
-        return features.flatten(1) @ self.keys.flatten(1).T / self.scale
+        with record_function("vbes/heads/keys"):
+            return features.flatten(1) @ self.keys.flatten(1).T / self.scale
 
     def add(self, names: list[str], generator: torch.Generator | None = None) -> None:
         """Append keys for new behaviors, keeping every existing key as it is (an optimizer
@@ -206,28 +208,29 @@ def _over_view_sets(loss: Callable[[Tensor, Tensor, Tensor], Tensor], out: Outpu
 def losses(net: SelectorNet, out: Outputs, batch: SceneBatch, weights: LossConfig) -> dict[str, Tensor]:
     """The loss terms present in ``out`` and their weighted sum ``total`` (eq. 4); the afford
     term only where the batch has labels."""
-    terms: dict[str, Tensor] = {}
-    total = batch.box_center.new_zeros(())
-    if out.occupancy is not None:
-        terms["occupancy"] = balanced_bce(out.occupancy, out.occupied, out.free)
-        total = total + weights.occupancy * terms["occupancy"]
-    if out.view is not None:
-        terms["view"] = nnf.mse_loss(out.view, out.view_target)
-        total = total + weights.view * terms["view"]
-    if out.logits is not None and batch.labels is not None and batch.label_mask is not None:
-        terms["afford"] = _over_view_sets(afford_loss, out, batch)
-        total = total + weights.lambda_afford * terms["afford"]
-        if weights.choice > 0:
-            terms["choice"] = _over_view_sets(choice_loss, out, batch)
-            total = total + weights.choice * terms["choice"]
-    if out.logits is not None and out.logits_other is not None:
-        terms["consistency"] = nnf.mse_loss(out.logits, out.logits_other)
-        total = total + weights.consistency * terms["consistency"]
-    if out.detector is not None and isinstance(out.scene, SceneFeatures):
-        grid = out.scene.grid
-        terms["detector"] = detector_loss(
-            out.detector, grid, batch.box_center, batch.box_half_extents, net.config.detector
-        )
-        total = total + weights.detector * terms["detector"]
-    terms["total"] = total
-    return terms
+    with record_function("vbes/losses"):
+        terms: dict[str, Tensor] = {}
+        total = batch.box_center.new_zeros(())
+        if out.occupancy is not None:
+            terms["occupancy"] = balanced_bce(out.occupancy, out.occupied, out.free)
+            total = total + weights.occupancy * terms["occupancy"]
+        if out.view is not None:
+            terms["view"] = nnf.mse_loss(out.view, out.view_target)
+            total = total + weights.view * terms["view"]
+        if out.logits is not None and batch.labels is not None and batch.label_mask is not None:
+            terms["afford"] = _over_view_sets(afford_loss, out, batch)
+            total = total + weights.lambda_afford * terms["afford"]
+            if weights.choice > 0:
+                terms["choice"] = _over_view_sets(choice_loss, out, batch)
+                total = total + weights.choice * terms["choice"]
+        if out.logits is not None and out.logits_other is not None:
+            terms["consistency"] = nnf.mse_loss(out.logits, out.logits_other)
+            total = total + weights.consistency * terms["consistency"]
+        if out.detector is not None and isinstance(out.scene, SceneFeatures):
+            grid = out.scene.grid
+            terms["detector"] = detector_loss(
+                out.detector, grid, batch.box_center, batch.box_half_extents, net.config.detector
+            )
+            total = total + weights.detector * terms["detector"]
+        terms["total"] = total
+        return terms
