@@ -182,27 +182,29 @@ def test_the_line_names_the_command_and_the_file_the_user_named():
     assert errors.os_error_line(["x"], OSError("no file\nat all")) == "vbes: x: no file at all"
 
 
-def test_unwritable_folder_as_another_user_is_one_line_and_status_1():
-    setpriv = shutil.which("setpriv")
-    if setpriv is None or os.geteuid() != 0:
-        pytest.skip("needs root and setpriv (util-linux) to run vbes as nobody")
-    nobody = [setpriv, "--reuid", "nobody", "--regid", "nogroup", "--clear-groups"]
+def test_unwritable_folder_is_one_line_and_status_1():
+    """A read-only folder as --out. Root writes anywhere, so as root the command runs without
+    the capabilities that override file permissions (setpriv, util-linux: Essential on Debian);
+    any other user meets the folder's mode as it is."""
+    prefix: list[str] = []
+    if os.geteuid() == 0:
+        setpriv = shutil.which("setpriv")
+        assert setpriv is not None, "setpriv (util-linux) is needed to drop root's permission override"
+        prefix = [setpriv, "--bounding-set=-dac_override,-dac_read_search"]
     base = Path(tempfile.mkdtemp(prefix="vbes-ro-"))
     try:
-        base.chmod(0o755)
         ro = base / "ro"
         ro.mkdir(mode=0o555)
         ro.chmod(0o555)
-        env = {**os.environ, "HOME": str(base), "MUJOCO_GL": "egl"}
-        if subprocess.run([*nobody, sys.executable, "-c", "import vbes.cli"], env=env, cwd=base).returncode:
-            pytest.skip("the venv or the source is not readable by nobody")
+        env = {**os.environ, "MUJOCO_GL": "egl"}
         res = subprocess.run(
-            [*nobody, str(VBES), "scenes", "--out", str(ro / "x")], env=env, cwd=base, capture_output=True, text=True
+            [*prefix, str(VBES), "scenes", "--out", str(ro / "x")], env=env, cwd=base, capture_output=True, text=True
         )
-        assert res.returncode == 1
+        assert res.returncode == 1, res.stderr
         assert one_line(res.stderr) == f"vbes: scenes: {ro / 'x'}: Permission denied"
         assert not list(ro.iterdir())
     finally:
+        ro.chmod(0o755)
         shutil.rmtree(base)
 
 

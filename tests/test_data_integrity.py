@@ -385,7 +385,7 @@ def test_a_store_path_under_a_file_or_at_the_working_folder_is_one_line(tmp_path
     with pytest.raises(ConfigError, match=r"afile/S: .*afile is a file, not a folder"):
         _store_path(Path("afile/S"))
     for where in (".", str(tmp_path.parent)):
-        with pytest.raises(ConfigError, match="is the working folder"):
+        with pytest.raises(ConfigError, match=r"(is|holds) the working folder"):
             _store_path(Path(where))
     assert _store_path(Path("link")) == (tmp_path / "empty").resolve()  # a link to an empty folder is its target
     assert _store_path(Path("new/store")) == (tmp_path / "new" / "store").resolve()

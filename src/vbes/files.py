@@ -69,18 +69,12 @@ def is_data_store(path: Path) -> bool:
     return isinstance(meta, dict) and isinstance(meta.get("attributes"), dict) and "vbes_data" in meta["attributes"]
 
 
-def _resolved(path: Path | str) -> Path:
-    """``path`` made absolute, ``.`` and ``..`` and every symlink followed (what it names)."""
-    return Path(path).resolve()
-
-
 def refuse_inside_store(path: Path, flag: str = "--out", itself: bool = False) -> None:
     """Refuse (one-line ConfigError, whatever ``--overwrite`` says) a ``path`` that lies inside a
     vbes data store (any ancestor, symlinks followed), or, with ``itself``, that is one."""
-    here = _resolved(path)
-    for folder in [here] if itself else []:
-        if is_data_store(folder):
-            raise ConfigError(f"{flag} {path}: is the data store {folder}; vbes never writes into a data store")
+    here = Path(path).resolve()
+    if itself and is_data_store(here):
+        raise ConfigError(f"{flag} {path}: is the data store {here}; vbes never writes into a data store")
     for folder in here.parents:
         if is_data_store(folder):
             raise ConfigError(
@@ -94,15 +88,15 @@ def refuse_overlap(out: Path, inputs: list[Path | str | None], flag: str = "--ou
     ``inputs``, lies inside one or holds one, or that is the working folder or one of its parents
     (paths resolved, symlinks followed): replacing it would delete what the command reads, or the
     folder the user stands in. Returns ``out`` resolved."""
-    here = _resolved(out)
-    cwd = _resolved(Path.cwd())
+    here = Path(out).resolve()
+    cwd = Path.cwd().resolve()
     if here == cwd or here in cwd.parents:
         what = "is" if here == cwd else "holds"
         raise ConfigError(f"{flag} {out}: {what} the working folder {cwd}; choose another {flag}")
     for name in inputs:
         if name is None or str(name) == "":
             continue
-        used = _resolved(name)
+        used = Path(name).resolve()
         if used == here:
             how = "is"
         elif here in used.parents:
@@ -162,10 +156,10 @@ def write_path(path: Path) -> Path:
     (it is what gets replaced). Check the folder there, not ``path``, before replacing it."""
     path = Path(path)
     if path.name in ("", ".", ".."):
-        path = _resolved(path)
+        path = Path(path).resolve()
     if not path.name:
         raise ConfigError(f"{path}: the root folder cannot be replaced")
-    return _resolved(path.parent) / path.name
+    return path.parent.resolve() / path.name
 
 
 @contextlib.contextmanager

@@ -31,7 +31,7 @@ from vbes.behaviors.base import library_digest
 from vbes.config import ConfigError, read_json, to_dict
 from vbes.data.plan import Resolved, ScenePlan
 from vbes.data.schema import COMMITTED, DIGEST, HEADER_KEY, POSES, SCHEMA_VERSION, SPLITS, ArraySpec, layout
-from vbes.files import atomic_write_bytes
+from vbes.files import atomic_write_bytes, refuse_overlap
 
 _KEYS = {"name": "default", "separator": "."}
 _IMAGES = BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.shuffle)
@@ -526,11 +526,7 @@ def _store_path(path: Path) -> Path:
     for parent in path.absolute().parents:
         if parent.exists() and not parent.is_dir():
             raise ConfigError(f"{path}: {parent} is a file, not a folder")
-    real = path.resolve()
-    cwd = Path.cwd().resolve()
-    if real == cwd or real in cwd.parents:
-        raise ConfigError(f"{path}: is the working folder (or above it); collect into a new folder")
-    return real
+    return refuse_overlap(path, [])
 
 
 def _fsync(path: Path) -> None:
