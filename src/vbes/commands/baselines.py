@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from vbes.commands.flags import ConfigFlags, Flag
-from vbes.commands.selector import claim_out, clear_out
+from vbes.commands.guards import claim_out, clear_out
 from vbes.config import to_dict
 from vbes.files import mark_folder
 

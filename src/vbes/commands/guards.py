@@ -5,7 +5,7 @@ unmarked one from before the markers."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 
@@ -20,11 +20,35 @@ def only(path: Path, names: set[str]) -> bool:
     return bool(entries) and all(p.name in names for p in entries)
 
 
-def claim_out(out: str | Path, kind: str, overwrite: bool, recognise: Callable[[Path], bool]) -> Path:
-    """Refuse an ``--out`` that holds something other than a ``kind`` (one line, status 2)."""
-    from vbes.files import claim_folder
+def claim_out(
+    out: str | Path,
+    kind: str,
+    overwrite: bool,
+    recognise: Callable[[Path], bool],
+    inputs: Sequence[str | Path | None] = (),
+) -> Path:
+    """``--out`` checked before a command starts (one line, status 2): never a folder of other
+    content unless ``overwrite`` (:func:`vbes.files.claim_folder`); and, even then, never one
+    that is, holds or lies inside one of the command's ``inputs`` (paths, several comma-separated
+    in one string) or the working folder (:func:`vbes.files.refuse_overlap`), nor one inside a
+    data store."""
+    from vbes.files import claim_folder, refuse_inside_store, refuse_overlap
 
-    return claim_folder(Path(out), kind, overwrite=overwrite, recognise=recognise)
+    out = Path(out)
+    names = [n for spec in inputs for n in str(spec or "").split(",") if n and not n.startswith("sim:")]
+    refuse_overlap(out, names)
+    refuse_inside_store(out)
+    return claim_folder(out, kind, overwrite=overwrite, recognise=recognise)
+
+
+def clear_out(out: Path) -> None:
+    """Remove what ``--out`` holds (``--overwrite``, once the claim and the inputs passed)."""
+    import shutil
+
+    if out.is_symlink() or out.is_file():
+        out.unlink()
+    elif out.is_dir():
+        shutil.rmtree(out)
 
 
 def mark_out(out: str | Path, kind: str) -> None:

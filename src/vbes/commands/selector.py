@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from vbes.commands.flags import ConfigFlags, Flag
+from vbes.commands.guards import claim_out, clear_out, visible
 from vbes.config import ConfigError
 
 VIEW_KEYS = ("rgb", "depth", "intrinsics", "world_T_cam")
@@ -58,30 +59,6 @@ def _train_config(args: argparse.Namespace):
     from vbes.selector.config import preset
 
     return TRAIN_FLAGS.build(args, preset(args.preset), args.config, "train")
-
-
-def claim_out(out: Path, kind: str, overwrite: bool, recognise: Any, inputs: list[str | None]) -> Path:
-    """``--out`` checked before a run starts (:func:`vbes.files.claim_folder`): never a folder of
-    other content unless ``overwrite``; and, even then, never one that is, holds or lies inside
-    one of the run's ``inputs`` (paths, several comma-separated in one string) or the working
-    folder (:func:`vbes.files.refuse_overlap`), nor one inside a data store."""
-    from vbes.files import claim_folder, refuse_inside_store, refuse_overlap
-
-    out = Path(out)
-    names = [n for spec in inputs for n in (spec or "").split(",") if n and not n.startswith("sim:")]
-    refuse_overlap(out, names)
-    refuse_inside_store(out)
-    return claim_folder(out, kind, overwrite=overwrite, recognise=recognise)
-
-
-def clear_out(out: Path) -> None:
-    """Remove what ``--out`` holds (``--overwrite``, once the claim and the inputs passed)."""
-    import shutil
-
-    if out.is_symlink() or out.is_file():
-        out.unlink()
-    elif out.is_dir():
-        shutil.rmtree(out)
 
 
 def _cmd_train_selector(args: argparse.Namespace) -> int:
@@ -254,12 +231,12 @@ PICTURES_KIND = "selector pictures"
 
 def _is_pictures(path: Path) -> bool:
     """Whether a folder holds pictures only: PNG files (hidden entries aside, e.g. partial writes)."""
-    entries = [p for p in Path(path).iterdir() if not p.name.startswith(".")]
+    entries = visible(Path(path))
     return bool(entries) and all(p.suffix.lower() == ".png" and p.is_file() for p in entries)
 
 
 def _cmd_selector_pictures(args: argparse.Namespace) -> int:
-    from vbes.files import claim_folder, refuse_inside_store
+    from vbes.files import refuse_inside_store
     from vbes.selector.checkpoint import checkpoint_config, load_checkpoint, load_net
     from vbes.selector.pictures import write_pictures
 
@@ -267,7 +244,7 @@ def _cmd_selector_pictures(args: argparse.Namespace) -> int:
     refuse_inside_store(out, itself=True)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: is a file, expected a folder for the {PICTURES_KIND}; choose another --out")
-    claim_folder(out, PICTURES_KIND, overwrite=args.overwrite, recognise=_is_pictures)
+    claim_out(out, PICTURES_KIND, args.overwrite, _is_pictures)  # adds PNGs only: --overwrite deletes nothing
     _threads(args)
     path = Path(args.checkpoint)
     items, data = _scene_items(args, args.scenes, checkpoint_config(load_checkpoint(path), path).views_per_scene)
