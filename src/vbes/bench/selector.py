@@ -7,14 +7,15 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 import torch
 from torch.profiler import ProfilerActivity, profile, record_function
 
-from vbes.bench.timing import compare
+from vbes.bench.timing import compare, interleave
+from vbes.perception import kernels
 from vbes.perception.grnn import standard_convolutions
 from vbes.selector.batches import collate, to_batch
 from vbes.selector.config import preset as get_preset
@@ -65,7 +66,7 @@ def setup(preset: str, scenes: int = 2) -> Setup:
     data = sim_splits(SimSceneConfig(train_scenes=scenes, val_scenes=1, camera_ids=tuple(range(0, 30, 4))))
     torch.manual_seed(0)
     net = SelectorNet(config.model, data.behaviors)
-    optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
+    optimizers = {fused: torch.optim.Adam(net.parameters(), lr=config.lr, fused=fused) for fused in (False, True)}
     rng = np.random.default_rng(0)
     items = [data.train[i % len(data.train)] for i in range(config.batch_size)]
 
@@ -77,6 +78,7 @@ def setup(preset: str, scenes: int = 2) -> Setup:
 
     def train_step(batch) -> None:
         terms = losses(net, net.forward_batch(batch, config.mode), batch, config.loss)
+        optimizer = optimizers[kernels.current().fused_adam]
         with record_function("vbes/backward"):
             optimizer.zero_grad(set_to_none=True)
             terms["total"].backward()
@@ -143,6 +145,92 @@ def bench_selector(preset: str = "small", steps: int = 10, rounds: int = 3, scen
         "feature_grid": net.grnn.feature_grid.shape,
         "rows": rows,
     }
+
+
+def _kernel_results(s: Setup, batch: Any) -> tuple[dict[str, float], Any]:
+    """The loss terms of ``batch`` (no step taken) and a 3-view prediction, with the kernels in use."""
+    with torch.no_grad():
+        terms = losses(s.net, s.net.forward_batch(batch, s.config.mode), batch, s.config.loss)
+        return {k: float(v) for k, v in terms.items()}, s.infer()
+
+
+def compare_kernels(preset: str = "small", steps: int = 10, rounds: int = 3, scenes: int = 2) -> dict:
+    """Today's kernels against :data:`vbes.perception.kernels.REFERENCE` (every speed-up off:
+    the code before them) on one preset, timed interleaved in one run with the matmul baseline;
+    also the largest difference of the loss terms and of the predicted probabilities between
+    the two (the speed-ups change speed, not results)."""
+    s = setup(preset, scenes)
+    batch = s.new_batch()
+    today = kernels.current()
+    with kernels.using(kernels.REFERENCE):
+        ref_terms, ref_pred = _kernel_results(s, batch)
+    new_terms, new_pred = _kernel_results(s, batch)
+    a = torch.randn(MATMUL_N, MATMUL_N)
+
+    def under(k: kernels.Kernels, fn: Callable[[], Any]) -> Callable[[], None]:
+        def run() -> None:
+            with kernels.using(k):
+                fn()
+
+        return run
+
+    def train() -> None:
+        s.train_step(batch)
+
+    flops = {"train": count_flops(train)}
+    with torch.no_grad():
+        flops["infer"], flops["infer-raw"] = count_flops(s.infer), count_flops(s.infer_raw)
+    fns: dict[str, Callable[[], None]] = {"matmul": lambda: a @ a}
+    for what, fn in (("train", train), ("infer", s.infer), ("infer-raw", s.infer_raw)):
+        fns[f"{what}/reference"] = under(kernels.REFERENCE, fn)
+        fns[f"{what}/today"] = under(today, fn)
+    t = interleave(fns, max(1, steps), rounds)
+    rate = 2.0 * MATMUL_N**3 / t["matmul"]
+    rows = []
+    names = {
+        "train": f"training step (batch {s.config.batch_size}, {s.config.input_views} views)",
+        "infer-raw": "inference, 3 views (+ detector)",
+        "infer": "inference, 3 views (+ detector, depth refinement)",
+    }
+    for what, name in names.items():
+        ref, new = t[f"{what}/reference"], t[f"{what}/today"]
+        rows.append({"name": name, "reference": ref, "today": new, "flops": flops[what]})
+    probs = [np.array([p for _, p in sorted(pred.ranking)]) for pred in (ref_pred, new_pred)]
+    return {
+        "preset": preset,
+        "threads": torch.get_num_threads(),
+        "batch_size": s.config.batch_size,
+        "kernels": today,
+        "matmul_gflops": rate / 1e9,
+        "rows": rows,
+        "loss_diff": max(abs(ref_terms[k] - new_terms[k]) for k in ref_terms),
+        "prob_diff": float(np.abs(probs[0] - probs[1]).max()),
+        "box_diff": float(np.abs(ref_pred.box_center - new_pred.box_center).max()),
+    }
+
+
+def format_kernels(result: dict) -> str:
+    on = ", ".join(f.name for f in fields(result["kernels"]) if getattr(result["kernels"], f.name)) or "none"
+    lines = [
+        f"selector preset {result['preset']}, {result['threads']} threads: today's kernels ({on}) against the "
+        f"reference (all off), interleaved in one run; {MATMUL_N}^3 float32 matmul "
+        f"{result['matmul_gflops']:.1f} GFLOP/s",
+        f"{'what':<50} {'reference':>10} {'today':>9} {'speed-up':>9} {'% of matmul rate':>17}",
+    ]
+    for r in result["rows"]:
+        fraction = [100 * r["flops"] / r[k] / 1e9 / result["matmul_gflops"] for k in ("reference", "today")]
+        lines.append(
+            f"{r['name']:<50} {1000 * r['reference']:>8.1f}ms {1000 * r['today']:>7.1f}ms "
+            f"{r['reference'] / r['today']:>8.2f}x {fraction[0]:>7.1f}% -> {fraction[1]:.1f}%"
+        )
+    b = result["batch_size"]
+    train = result["rows"][0]
+    lines.append(f"training samples/s: {b / train['reference']:.2f} -> {b / train['today']:.2f}")
+    lines.append(
+        f"same results: loss terms differ by at most {result['loss_diff']:.2e}, predicted probabilities by "
+        f"{result['prob_diff']:.2e}, the box centre by {result['box_diff']:.2e} m"
+    )
+    return "\n".join(lines)
 
 
 def format_results(result: dict) -> str:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 
@@ -21,6 +21,22 @@ class Comparison:
         return self.candidate / self.baseline
 
 
+def interleave(fns: Mapping[str, Callable[[], None]], calls: int, rounds: int = 5) -> dict[str, float]:
+    """Median seconds per call of each of ``fns``: ``calls`` calls of each in turn, for
+    ``rounds`` rounds (after one warm-up call each), so a slow spell of a shared machine
+    falls on all of them alike."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for fn in fns.values():
+        fn()
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            times[name].append((time.perf_counter() - start) / calls)
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
 def compare(
     name: str,
     baseline: Callable[[], None],
@@ -31,13 +47,5 @@ def compare(
 ) -> Comparison:
     """Time ``calls`` calls of each, alternating baseline and candidate for ``rounds`` rounds,
     and keep the median seconds per call of each."""
-    base_t, cand_t = [], []
-    baseline()
-    candidate()
-    for _ in range(rounds):
-        for fn, out in ((baseline, base_t), (candidate, cand_t)):
-            start = time.perf_counter()
-            for _ in range(calls):
-                fn()
-            out.append((time.perf_counter() - start) / calls)
-    return Comparison(name, unit, statistics.median(base_t), statistics.median(cand_t))
+    t = interleave({"baseline": baseline, "candidate": candidate}, calls, rounds)
+    return Comparison(name, unit, t["baseline"], t["candidate"])

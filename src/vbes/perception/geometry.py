@@ -24,12 +24,16 @@ The ops the selector is built from:
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as nnf
 from torch import Tensor
 from torch.profiler import record_function
+
+from vbes.perception import kernels
 
 
 def invert_transform(a_T_b: Tensor) -> Tensor:
@@ -86,7 +90,11 @@ def unproject_depth(depth: Tensor, K: Tensor, world_T_cam: Tensor) -> tuple[Tens
     z = depth.reshape(*depth.shape[:-2], h * w)
     valid = torch.isfinite(z) & (z > 0)
     z = torch.where(valid, z, torch.zeros_like(z))
-    cam = camera_rays(K, h, w) * z[..., None]
+    if K.device.type == "cpu" and kernels.current().camera_cache:
+        (rays,) = _per_camera(K, world_T_cam, ("rays", h, w), lambda k, t: (camera_rays(k, h, w),))
+    else:
+        rays = camera_rays(K, h, w)
+    cam = rays * z[..., None]
     return transform_points(world_T_cam, cam), valid
 
 
@@ -168,8 +176,15 @@ class VoxelGrid:
         return (points - lo) / (hi - lo) * 2.0 - 1.0
 
     def linear_index(self, points: Tensor) -> tuple[Tensor, Tensor]:
-        """Flat cell index ``k * Y * X + j * X + i`` of points ``[..., 3]`` and an inside mask."""
+        """Flat cell index ``k * Y * X + j * X + i`` of points ``[..., 3]`` (0 outside) and an
+        inside mask."""
         lo, size = self._lo_size(points)
+        if kernels.current().lean_voxelize and self.num_voxels < 2**24:  # float32 counts the cells exactly
+            f = torch.floor((points - lo) / size)
+            fx, fy, fz = f.unbind(-1)
+            nx, ny, nz = self.counts_xyz
+            inside = (fx >= 0) & (fx < nx) & (fy >= 0) & (fy < ny) & (fz >= 0) & (fz < nz)
+            return torch.where(inside, (fz * ny + fy) * nx + fx, 0.0).long(), inside
         ijk = torch.floor((points - lo) / size).long()
         n = torch.tensor(self.counts_xyz, device=points.device)
         inside = ((ijk >= 0) & (ijk < n)).all(-1)
@@ -193,6 +208,31 @@ def voxelize(
     Returns the point count per cell ``[..., 1, Z, Y, X]`` and, with ``values [..., N, C]``,
     their per-cell sum ``[..., C, Z, Y, X]`` (differentiable with respect to ``values``).
     """
+    if not kernels.current().lean_voxelize:
+        return _voxelize_masked(points, valid, grid, values)
+    lead = points.shape[:-2]
+    n_items = math.prod(lead)
+    cells = n_items * grid.num_voxels
+    index, inside = grid.linear_index(points)
+    offset = torch.arange(n_items, device=points.device)[:, None] * grid.num_voxels
+    # Points left out go to one spare cell past the end (no boolean indexing: no copies).
+    flat = torch.where((inside & valid).reshape(n_items, -1), index.reshape(n_items, -1) + offset, cells)
+    flat = flat.reshape(-1)
+    counts = torch.zeros(cells + 1, device=points.device)
+    counts = counts.index_add_(0, flat, torch.ones_like(flat, dtype=counts.dtype))
+    counts = counts[:cells].reshape(*lead, 1, *grid.shape)
+    if values is None:
+        return counts, None
+    c = values.shape[-1]
+    sums = torch.zeros(cells + 1, c, dtype=values.dtype, device=values.device).index_add(0, flat, values.reshape(-1, c))
+    sums = sums[:cells].reshape(*lead, *grid.shape, c).movedim(-1, len(lead))
+    return counts, sums
+
+
+def _voxelize_masked(
+    points: Tensor, valid: Tensor, grid: VoxelGrid, values: Tensor | None
+) -> tuple[Tensor, Tensor | None]:
+    """:func:`voxelize` as it ran before ``lean_voxelize``: the kept points copied out first."""
     lead = points.shape[:-2]
     n_items = math.prod(lead)
     index, inside = grid.linear_index(points)
@@ -238,6 +278,75 @@ def surface_tolerance(grid: VoxelGrid) -> float:
     return 0.5 * math.sqrt(sum(s * s for s in grid.voxel_size))
 
 
+class CameraCache:
+    """What a view's lift computes from its camera alone, kept per camera (least recently used
+    out first, past ``max_bytes``): the ray of every pixel and, per grid, the pixel and z-depth
+    of every cell centre. A fixed rig (the simulator's, a calibrated real one) pays for it once
+    per camera; the depth images, which change with every scene, are all the lift reads after."""
+
+    def __init__(self, max_bytes: int = 256 * 2**20):
+        self.max_bytes = max_bytes
+        self.bytes = 0
+        self._entries: OrderedDict[tuple, tuple[Tensor, ...]] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def clear(self) -> None:
+        self._entries.clear()
+        self.bytes = 0
+
+    def get(self, key: tuple, build: Callable[[], tuple[Tensor, ...]]) -> tuple[Tensor, ...]:
+        """The entry of ``key``, built by ``build()`` where it is not kept."""
+        found = self._entries.get(key)
+        if found is not None:
+            self._entries.move_to_end(key)
+            return found
+        found = self._entries[key] = build()
+        self.bytes += sum(t.numel() * t.element_size() for t in found)
+        while self.bytes > self.max_bytes and len(self._entries) > 1:
+            _, dropped = self._entries.popitem(last=False)
+            self.bytes -= sum(t.numel() * t.element_size() for t in dropped)
+        return found
+
+
+#: The camera geometry of the lifts of this process.
+CAMERAS = CameraCache()
+
+
+def _per_camera(
+    K: Tensor, world_T_cam: Tensor, tag: tuple, build: Callable[[Tensor, Tensor], tuple[Tensor, ...]]
+) -> tuple[Tensor, ...]:
+    """``build(K [3, 3], world_T_cam [4, 4])`` of each camera of ``K [..., 3, 3]``, from
+    :data:`CAMERAS` where it is there, stacked back to the cameras' leading shape."""
+    lead = K.shape[:-2]
+    ks, ts = K.reshape(-1, 3, 3), world_T_cam.reshape(-1, 4, 4)
+    raw = torch.cat([ks.flatten(1), ts.flatten(1)], dim=1).numpy()
+    parts = [
+        CAMERAS.get((tag, raw[i].tobytes(), str(K.dtype)), lambda i=i: build(ks[i], ts[i])) for i in range(ks.shape[0])
+    ]
+    return tuple(torch.stack(column).reshape(*lead, *column[0].shape) for column in zip(*parts, strict=True))
+
+
+def _cell_pixels(K: Tensor, world_T_cam: Tensor, grid: VoxelGrid, h: int, w: int) -> tuple[Tensor, Tensor, Tensor]:
+    """Per cell centre of ``grid``: the flat index of the pixel it projects into (0 outside the
+    image), its z-depth and whether it projects inside the image and in front of the camera;
+    each ``[..., Z*Y*X]``."""
+
+    def pixels(k: Tensor, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        centers = grid.centers(k.device).reshape(*([1] * (k.dim() - 2)), -1, 3).to(k.dtype)
+        u, v, z = project(k, t, centers.expand(*k.shape[:-2], -1, -1)).unbind(-1)
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (z > 1e-6)
+        col = torch.clamp(torch.floor(u), 0, w - 1).long()
+        row = torch.clamp(torch.floor(v), 0, h - 1).long()
+        return row * w + col, z, inside
+
+    if K.device.type == "cpu" and kernels.current().camera_cache:
+        index, z, inside = _per_camera(K, world_T_cam, ("cells", grid, h, w), pixels)
+        return index, z, inside
+    return pixels(K, world_T_cam)
+
+
 def lift_views(
     depth: Tensor,
     K: Tensor,
@@ -264,14 +373,8 @@ def lift_views(
             feats = torch.zeros(b, s, 0, *grid.shape, dtype=depth.dtype, device=depth.device)
         else:
             feats = sums / counts.clamp(min=1.0)
-
-        centers = grid.centers(depth.device).reshape(1, 1, -1, 3)
-        uvz = project(K, world_T_cam, centers.expand(b, s, -1, -1))
-        u, v, z = uvz.unbind(-1)
-        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (z > 1e-6)
-        col = torch.clamp(torch.floor(u), 0, w - 1).long()
-        row = torch.clamp(torch.floor(v), 0, h - 1).long()
-        surface = torch.gather(depth.reshape(b, s, h * w), 2, row * w + col)
+        index, z, inside = _cell_pixels(K, world_T_cam, grid, h, w)
+        surface = torch.gather(depth.reshape(b, s, h * w), 2, index)
         tol = surface_tolerance(grid) if tolerance is None else tolerance
         surface = torch.where(torch.isfinite(surface) & (surface > 0), surface, torch.full_like(surface, math.inf))
         free = (inside & (z < surface - tol)).to(depth.dtype).reshape(b, s, 1, *grid.shape)

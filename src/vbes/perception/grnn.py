@@ -21,6 +21,7 @@ from torch import Tensor, nn
 from torch.profiler import record_function
 
 from vbes.config import require
+from vbes.perception import kernels
 from vbes.perception.geometry import VoxelGrid, fuse_views, lift_views
 
 #: Input channels of a lifted view: occupancy, occupancy * rgb, free.
@@ -126,6 +127,8 @@ class Encoder3D(nn.Module):
         self.out = Conv3d(last, config.feature_dim, 1)
 
     def forward(self, x: Tensor) -> Tensor:
+        if kernels.current().channels_last:
+            x = x.contiguous(memory_format=torch.channels_last_3d)
         skips = [x]
         for layer in self.down:
             skips.append(layer(skips[-1]))
