@@ -1,17 +1,24 @@
 """The speed-ups of vbes.perception.kernels change speed, not results: every one of them
 against the code it replaced (the REFERENCE kernels), and the camera cache's bookkeeping."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
 
 from test_perception import GRID, TABLE_Z, scene_views, t
+from vbes.bench.selector import compare_kernels, format_kernels
+from vbes.config import ConfigError
 from vbes.perception import geometry as tg
 from vbes.perception import kernels
 from vbes.perception.detector import Boxes, nms, refine_with_depth
 from vbes.perception.grnn import GRNN, GRNNConfig
 
 TODAY = kernels.Kernels()
+FIELDS = list(TODAY.__dataclass_fields__)
 
 
 @pytest.fixture(autouse=True)
@@ -141,3 +148,34 @@ def test_channels_last_encoder_gives_the_reference_features_and_gradients():
         outs.append((y.detach().contiguous(), grnn.encoder.out.weight.grad.clone()))
     torch.testing.assert_close(outs[1][0], outs[0][0], rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(outs[1][1], outs[0][1], rtol=1e-4, atol=1e-6)
+
+
+def test_the_environment_picks_the_kernels_and_refuses_unknown_names():
+    assert kernels.from_environment("") == TODAY and kernels.from_environment("all") == TODAY
+    assert kernels.from_environment("reference") == kernels.REFERENCE
+    only = kernels.from_environment("channels_last, fused_adam")
+    assert only.channels_last and only.fused_adam and not (only.camera_cache or only.lean_voxelize)
+    with pytest.raises(ConfigError, match=r"VBES_KERNELS: expected .* got \['fast'\]"):
+        kernels.from_environment("channels_last,fast")
+
+
+def test_bad_kernels_in_the_environment_is_a_one_line_error(tmp_path):
+    env = {**os.environ, "VBES_KERNELS": "nonsense", "MUJOCO_GL": "egl"}
+    cmd = [sys.executable, "-m", "vbes", "bench", "selector", "--preset", "tiny", "--compare"]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert done.returncode != 0
+    lines = [ln for ln in done.stderr.splitlines() if ln.strip() and not ln.startswith("USDT")]
+    assert lines == [
+        "vbes: error: VBES_KERNELS: expected all, reference or speed-ups of " + str(FIELDS) + ", got ['nonsense']"
+    ]
+
+
+def test_compare_bench_reports_both_kernels_and_equal_results():
+    result = compare_kernels("tiny", steps=1, rounds=1, scenes=1)
+    names = [r["name"] for r in result["rows"]]
+    assert names[0].startswith("training step") and all(n.startswith("inference, 3 views") for n in names[1:])
+    for r in result["rows"]:
+        assert r["reference"] > 0 and r["today"] > 0 and r["flops"] > 0
+    assert result["loss_diff"] < 1e-4 and result["prob_diff"] < 1e-4 and result["box_diff"] < 1e-5
+    text = format_kernels(result)
+    assert "training samples/s:" in text and text.count("% ->") == 3

@@ -10,8 +10,11 @@ speed-up off: the code as it ran before them) in one run and show both give the 
 from __future__ import annotations
 
 import contextlib
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass, fields
+
+from vbes.config import ConfigError
 
 
 @dataclass(frozen=True)
@@ -39,7 +42,28 @@ class Kernels:
 #: Every speed-up off: the baseline ``vbes bench selector --compare`` measures against.
 REFERENCE = Kernels(**{f.name: False for f in fields(Kernels)})
 
-_current = Kernels()
+#: The environment variable that picks a process's kernels (see :func:`from_environment`).
+ENV = "VBES_KERNELS"
+
+
+def from_environment(value: str | None = None) -> Kernels:
+    """The kernels :data:`ENV` names: unset or ``all`` for every speed-up, ``reference`` for
+    none (to check a result against the code before them), or a comma-separated list of the
+    speed-ups to keep on (the fields of :class:`Kernels`)."""
+    value = os.environ.get(ENV, "all") if value is None else value
+    names = [f.name for f in fields(Kernels)]
+    if value.strip() in ("", "all"):
+        return Kernels()
+    if value.strip() == "reference":
+        return REFERENCE
+    asked = [n.strip() for n in value.split(",") if n.strip()]
+    unknown = [n for n in asked if n not in names]
+    if unknown:
+        raise ConfigError(f"{ENV}: expected all, reference or speed-ups of {names}, got {unknown}")
+    return Kernels(**{n: n in asked for n in names})
+
+
+_current = from_environment()
 
 
 def current() -> Kernels:
