@@ -1,6 +1,6 @@
 """``vbes bench selector --profile``: the time of a step broken down by part of the selector."""
 
-from vbes.bench.selector import format_profile, profile_selector
+from vbes.bench.selector import CONVOLUTIONS, format_profile, profile_selector
 
 
 def test_profile_tiny_one_step():
@@ -17,5 +17,7 @@ def test_profile_tiny_one_step():
         assert sum(p.percent for p in parts.values()) <= 100 + 1
         assert all(op.startswith("aten::") for p in parts.values() for op, _ in p.top)
         assert 0 < len(r["top"]) <= 10
+        conv = sum(t for op, t, _ in r["top"] if op in CONVOLUTIONS)
+        assert conv <= r["conv_ms"] + 1e-9 and 0 < r["conv_ms"] < r["step_ms"]  # the top ones are part of it
     text = format_profile(result)
-    assert "backward" in text and "top 10 aten ops" in text
+    assert "backward" in text and "top 10 aten ops" in text and text.count("convolutions (forward and backward)") == 2

@@ -265,6 +265,23 @@ PARTS = (
 )
 
 
+#: The aten ops of convolutions, forward and backward (oneDNN's or ATen's own kernels).
+CONVOLUTIONS = frozenset(
+    f"aten::{op}"
+    for op in (
+        "mkldnn_convolution",
+        "convolution_backward",
+        "_convolution",
+        "convolution",
+        "conv_transpose3d",
+        "slow_conv3d_forward",
+        "slow_conv_transpose3d",
+        "_slow_conv2d_forward",
+        "_slow_conv2d_backward",
+    )
+)
+
+
 @dataclass
 class Part:
     name: str
@@ -311,7 +328,8 @@ def breakdown(prof: Any, calls: int) -> dict:
         for op, t in per_part.items():
             totals[op] += t
     top = [(op, ms(t), 100 * ms(t) / step_ms) for op, t in sorted(totals.items(), key=lambda kv: -kv[1])[:10]]
-    return {"step_ms": step_ms, "calls": calls, "parts": parts, "top": top}
+    conv_ms = ms(sum(t for op, t in totals.items() if op in CONVOLUTIONS))
+    return {"step_ms": step_ms, "calls": calls, "parts": parts, "top": top, "conv_ms": conv_ms}
 
 
 def profile_selector(preset: str = "small", steps: int = 3, scenes: int = 2) -> dict:
@@ -350,6 +368,11 @@ def format_profile(result: dict) -> str:
         for p in r["parts"]:
             top = ", ".join(f"{op.removeprefix('aten::')} {t:.1f}" for op, t in p.top)
             lines.append(f"  {p.name:<16} {p.ms:>9.1f} {p.percent:>5.1f}%  {top}")
+        conv, share = r["conv_ms"], 100 * r["conv_ms"] / r["step_ms"]
+        lines.append(
+            f"  convolutions (forward and backward) {conv:.1f} ms/step, {share:.1f}% of the step: "
+            f"with all else free a step would be {r['step_ms'] / max(conv, 1e-9):.2f}x faster"
+        )
         lines.append("  top 10 aten ops by self CPU time:")
         for op, t, pct in r["top"]:
             lines.append(f"    {op:<40} {t:>9.1f} ms/step {pct:>5.1f}%")
