@@ -13,7 +13,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 
 #: Bottom to top. A module belongs to the longest prefix that names it.
 LAYERS: list[tuple[str, ...]] = [
-    ("vbes", "vbes.geometry", "vbes.config", "vbes.files", "vbes.stats"),
+    ("vbes", "vbes.geometry", "vbes.config", "vbes.files", "vbes.stats", "vbes.distributed"),
     ("vbes.objects",),
     ("vbes.sim",),
     ("vbes.behaviors",),

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -20,11 +22,23 @@ DATA_HELP = (
 )
 
 
-def _threads(args: argparse.Namespace) -> None:
-    if getattr(args, "threads", None):
+def _threads(args: argparse.Namespace, processes: int = 1) -> None:
+    """torch's CPU threads: ``--threads``, else where ``processes`` share this machine's cores
+    (a data-parallel run) an equal share of them, at least 1; otherwise torch's choice."""
+    threads = getattr(args, "threads", None)
+    if not threads and processes > 1:
+        threads = max(1, _cores() // processes)
+    if threads:
         import torch
 
-        torch.set_num_threads(args.threads)
+        torch.set_num_threads(threads)
+
+
+def _cores() -> int:
+    """CPU cores this process may run on."""
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 #: The TrainConfig fields ``vbes train selector`` sets by flag (name, type, help and the presets'
@@ -62,24 +76,43 @@ def _train_config(args: argparse.Namespace):
 
 
 def _cmd_train_selector(args: argparse.Namespace) -> int:
-    from vbes.selector.batches import open_data
-    from vbes.selector.train import RUN_KIND, is_selector_run, refuse_lost_checkpoint, train_selector
+    """``vbes train selector``: one process, one of a process group (torchrun), or ``--ddp N``."""
+    from vbes import distributed
+    from vbes.selector.train import check_processes
 
-    _threads(args)
+    if getattr(args, "ddp", None) is not None:
+        return _launch_ddp(args)
     config = _train_config(args)
-    inputs = [args.data, args.val_data, args.init]
-    out = claim_out(Path(args.out), RUN_KIND, args.overwrite, is_selector_run, inputs)
-    if not args.overwrite:
-        refuse_lost_checkpoint(out)  # before reading the data (train_selector checks it again)
-    data = open_data(
-        args.data, config.views_per_scene, config.val_fraction, config.seed, not args.no_progress, args.val_data
-    )
+    device = config.torch_device().type
+    _threads(args, distributed.local_processes() if device == "cpu" else 1)
+    check_processes(config, distributed.env_world_size())
+    started = distributed.start(device)
+    try:
+        return _train_selector(args, config, distributed.rank() == 0)
+    finally:
+        if started:
+            distributed.stop()
+
+
+def _train_selector(args: argparse.Namespace, config: Any, lead: bool) -> int:
+    """Check --out, read the data and train; ``lead``: rank 0 of a process group (or the only
+    process), which alone checks, clears and writes --out and prints."""
+    from vbes.selector.batches import open_data
+    from vbes.selector.train import train_selector
+
+    out = Path(args.out)
+    if lead:
+        out = _claim_run_folder(args)
+    progress = lead and not args.no_progress
+    data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, progress, args.val_data)
     init = Path(args.init) if args.init else None
-    if args.overwrite:
+    if args.overwrite and lead:
         clear_out(out)
     summary = train_selector(
-        config, data, out, init=init, progress=not args.no_progress, allow_config_change=args.allow_config_change
+        config, data, out, init=init, progress=progress, allow_config_change=args.allow_config_change
     )
+    if not lead:
+        return 0
     best = summary["best"] or {}
     metrics = best.get("metrics", {})
     print(
@@ -90,6 +123,100 @@ def _cmd_train_selector(args: argparse.Namespace) -> int:
     out = Path(args.out)
     print(f"checkpoints: {out / 'best.pt'}, {out / 'checkpoint.pt'}; summary: {out / 'summary.json'}")
     return 0
+
+
+def _claim_run_folder(args: argparse.Namespace) -> Path:
+    """--out checked before the data is read: a new, empty or selector run folder that kept its
+    checkpoint.pt (any folder with --overwrite), never one of the inputs."""
+    from vbes.selector.train import RUN_KIND, is_selector_run, refuse_lost_checkpoint
+
+    inputs = [args.data, args.val_data, args.init]
+    out = claim_out(Path(args.out), RUN_KIND, args.overwrite, is_selector_run, inputs)
+    if not args.overwrite:
+        refuse_lost_checkpoint(out)  # before reading the data (train_selector checks it again)
+    return out
+
+
+def _launch_ddp(args: argparse.Namespace) -> int:
+    """``--ddp N``: check the config and --out here, then run this command (without --ddp) in N
+    processes on this machine through torch's elastic launcher, as ``torchrun --standalone``
+    would (a free port, all stopped when one fails); a failed process's error is printed by it."""
+    import sys
+    import uuid
+
+    from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
+    from torch.distributed.launcher.api import LaunchConfig, elastic_launch
+
+    from vbes import distributed
+    from vbes.selector.train import check_processes
+
+    n = args.ddp
+    if n < 1:
+        raise ConfigError(f"--ddp: expected a number of processes >= 1, got {n}")
+    if distributed.env_world_size() > 1:
+        raise ConfigError("--ddp: this command already runs in a process group (torchrun); drop --ddp")
+    config = _train_config(args)
+    config.validate()
+    check_processes(config, n)
+    if config.torch_device().type == "cuda":
+        import torch
+
+        if torch.cuda.device_count() < n:
+            raise ConfigError(f"--ddp: {n} processes need {n} GPUs, this machine has {torch.cuda.device_count()}")
+    _claim_run_folder(args)
+    launch = LaunchConfig(
+        min_nodes=1,
+        max_nodes=1,
+        nproc_per_node=n,
+        run_id=f"vbes-{uuid.uuid4().hex[:12]}",
+        rdzv_backend="c10d",
+        rdzv_endpoint="localhost:0",
+        max_restarts=0,
+    )
+    try:
+        with _launcher_quiet():
+            elastic_launch(launch, _ddp_process)(argparse.Namespace(**{**vars(args), "ddp": None}))
+    except ChildFailedError as err:
+        codes = sorted({f.exitcode for f in err.failures.values()})
+        if codes != [2]:  # not one of the command's own one-line errors: the tracebacks
+            print(str(err), file=sys.stderr)
+        ranks = ", ".join(str(r) for r in sorted(err.failures))
+        print(f"vbes: train selector --ddp {n}: process {ranks} failed (exit code {codes})", file=sys.stderr)
+        return 2 if codes == [2] else 1
+    return 0
+
+
+@contextmanager
+def _launcher_quiet() -> Iterator[None]:
+    """Silence the launcher's own log lines (a failed process's error is printed once, by it or after)."""
+    import logging
+
+    names = [
+        n
+        for n in logging.root.manager.loggerDict
+        if n.startswith(("torch.distributed.elastic", "torch.multiprocessing"))
+    ]
+    levels = {n: logging.getLogger(n).level for n in names}
+    for n in names:
+        logging.getLogger(n).setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for n, level in levels.items():
+            logging.getLogger(n).setLevel(level)
+
+
+def _ddp_process(args: argparse.Namespace) -> int:
+    """One process of ``--ddp N``: the command, its input errors one line and status 2 as ``vbes``'s."""
+    import sys
+
+    try:
+        return _cmd_train_selector(args)
+    except ConfigError as err:
+        if getattr(args, "debug", False):
+            raise
+        print("vbes: error: " + " ".join(str(err).splitlines()), file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def _fmt(value: Any) -> str:
@@ -258,10 +385,21 @@ def _cmd_selector_pictures(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench_selector(args: argparse.Namespace) -> int:
-    from vbes.bench.selector import bench_selector, format_profile, format_results, profile_selector
+    from vbes.bench.selector import (
+        bench_selector,
+        compare_kernels,
+        format_kernels,
+        format_profile,
+        format_results,
+        profile_selector,
+    )
 
     _threads(args)
-    if args.profile:
+    if args.profile and args.compare:
+        raise ConfigError("--profile, --compare: expected at most one of them")
+    if args.compare:
+        print(format_kernels(compare_kernels(args.preset, args.steps or 10, args.rounds)))
+    elif args.profile:
         print(format_profile(profile_selector(args.preset, args.steps or 3)))
     else:
         print(format_results(bench_selector(args.preset, args.steps or 10, args.rounds)))
@@ -285,7 +423,11 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
         description="Train the GRNN 3D features, the self-supervised heads (occupancy, view prediction), the "
         "3D detector and one key per behavior (eq. 4) on a scene store, validating on held-out objects. "
         "Writes checkpoint.pt (resumable), best.pt (best validation), history.json, summary.json and tb/ "
-        "under --out; running the same command again resumes.",
+        "under --out; running the same command again resumes. Data parallel on several processes: --ddp N "
+        "on this machine, or under torchrun (e.g. torchrun --nproc-per-node N -m vbes train selector ...; "
+        "several machines: --nnodes, --rdzv-backend c10d, --rdzv-endpoint HOST:PORT), gloo on CPUs, NCCL on "
+        "GPUs (one per process); each process computes its share of every batch of --batch-size, so the "
+        "steps are one process's, and a checkpoint resumes in any number of processes (docs/selector.md).",
     )
     tr.add_argument("--data", required=True, help=DATA_HELP)
     tr.add_argument(
@@ -304,6 +446,14 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
     tr.add_argument("--init", default=None, help="warm-start from this checkpoint (new behaviors get new keys)")
     TRAIN_FLAGS.add_to(tr)
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.add_argument(
+        "--ddp",
+        type=int,
+        default=None,
+        metavar="N",
+        help="train in N data-parallel processes on this machine (--batch-size a multiple of N; on CPUs each "
+        "gets cores / N threads unless --threads); without it, under torchrun, the run is torchrun's processes",
+    )
     _threads_option(tr)
     tr.set_defaults(func=_cmd_train_selector)
     return tr
@@ -450,6 +600,13 @@ def add_bench(bench_sub: Any) -> None:
         action="store_true",
         help="instead: profile training steps and 3-view inferences (torch.profiler, CPU) and print where the "
         "time goes per part of the selector (lift, 3D encoder, crops, heads, losses, backward, optimizer, data)",
+    )
+    b.add_argument(
+        "--compare",
+        action="store_true",
+        help="instead: time today's kernels against the reference ones (every speed-up of "
+        "vbes.perception.kernels off: the code before them) side by side in one run, with the matmul rate "
+        "of each, and print how far their losses and predictions differ",
     )
     b.add_argument("--rounds", type=int, default=3, help="alternating rounds (default: 3)")
     _threads_option(b)

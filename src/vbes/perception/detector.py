@@ -19,6 +19,8 @@ from torch import Tensor, nn
 from torch.profiler import record_function
 
 from vbes.config import require
+from vbes.distributed import global_sum, mean_share
+from vbes.perception import kernels
 from vbes.perception.geometry import VoxelGrid, unproject_depth
 from vbes.perception.grnn import Conv3d
 from vbes.perception.heads import balanced_bce
@@ -86,13 +88,14 @@ def detector_targets(grid: VoxelGrid, center: Tensor, half: Tensor, radius: floa
 
 
 def detector_loss(out: Tensor, grid: VoxelGrid, center: Tensor, half: Tensor, config: DetectorConfig) -> Tensor:
-    """Balanced BCE on objectness + smooth-L1 on centre offset and log-size at the positives."""
+    """Balanced BCE on objectness + smooth-L1 on centre offset and log-size at the positives
+    (the positives of every process of a data-parallel run: :mod:`vbes.distributed`)."""
     positive, offset = detector_targets(grid, center, half, config.positive_radius)
     objectness = balanced_bce(out[:, :1], positive, 1.0 - positive)
     log_size = torch.log(half.clamp(min=1e-4) / config.size_ref)[:, :, None, None, None].expand_as(offset)
     target = torch.cat([offset, log_size], dim=1)
     reg = nnf.smooth_l1_loss(out[:, 1:], target, reduction="none", beta=0.5).sum(1, keepdim=True)
-    return objectness + (reg * positive).sum() / positive.sum().clamp(min=1.0)
+    return objectness + mean_share((reg * positive).sum(), global_sum(positive.sum()))
 
 
 def box_iou(c1: Tensor, h1: Tensor, c2: Tensor, h2: Tensor) -> Tensor:
@@ -109,6 +112,12 @@ def nms(center: Tensor, half: Tensor, score: Tensor, iou: float) -> Tensor:
     order = torch.argsort(score, descending=True)
     overlaps = box_iou(center[order], half[order], center[order], half[order])
     kept: list[int] = []
+    if kernels.current().array_boxes:  # the same greedy pass on one host array, not per element
+        host = overlaps.detach().cpu().numpy()
+        for i in range(len(order)):
+            if not kept or bool((host[i, kept] <= iou).all()):
+                kept.append(i)
+        return order[torch.tensor(kept, dtype=torch.long)]
     for i in range(len(order)):
         if all(overlaps[i, j] <= iou for j in kept):
             kept.append(i)
@@ -209,8 +218,17 @@ def refine_with_depth(
     if found is None:
         return Boxes(centers, halves, boxes.score.copy())
     pts, labels = found
-    for i, (c, h) in enumerate(zip(boxes.center, boxes.half_extents, strict=True)):
-        near = np.all(np.abs(pts - c) <= h + grow, axis=1)
+    array = kernels.current().array_boxes
+    if array:  # every box's point test in one array op
+        inside = (np.abs(pts[None] - boxes.center[:, None]) <= (boxes.half_extents + grow)[:, None]).all(-1)
+    else:
+        pairs = zip(boxes.center, boxes.half_extents, strict=True)
+        inside = [np.all(np.abs(pts - c) <= h + grow, axis=1) for c, h in pairs]
+    fits: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per cluster (array_boxes: fitted once)
+    for i, near in enumerate(inside):
         if near.any():
-            centers[i], halves[i] = _bounds(pts[labels == np.bincount(labels[near]).argmax()], table_z)
+            label = int(np.bincount(labels[near]).argmax())
+            if label not in fits or not array:
+                fits[label] = _bounds(pts[labels == label], table_z)
+            centers[i], halves[i] = fits[label]
     return Boxes(centers, halves, boxes.score.copy())

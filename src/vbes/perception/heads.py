@@ -14,17 +14,19 @@ from torch import Tensor, nn
 from torch.profiler import record_function
 
 from vbes.config import require
+from vbes.distributed import global_sum, mean_share
 from vbes.perception.geometry import VoxelGrid, project_grid
 from vbes.perception.grnn import Conv3d
 
 
 def balanced_bce(logits: Tensor, positive: Tensor, negative: Tensor) -> Tensor:
     """BCE averaged separately over the positive and the negative cells, then summed, so the
-    few occupied cells weigh as much as the many free ones; cells in neither are ignored."""
+    few occupied cells weigh as much as the many free ones; cells in neither are ignored. The
+    cells are counted over every process of a data-parallel run (:mod:`vbes.distributed`)."""
     pos = nnf.binary_cross_entropy_with_logits(logits, torch.ones_like(logits), reduction="none")
     neg = nnf.binary_cross_entropy_with_logits(logits, torch.zeros_like(logits), reduction="none")
-    pos_term = (pos * positive).sum() / positive.sum().clamp(min=1.0)
-    neg_term = (neg * negative).sum() / negative.sum().clamp(min=1.0)
+    pos_term = mean_share((pos * positive).sum(), global_sum(positive.sum()))
+    neg_term = mean_share((neg * negative).sum(), global_sum(negative.sum()))
     return pos_term + neg_term
 
 

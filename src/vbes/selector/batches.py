@@ -152,9 +152,13 @@ def to_batch(
     rng: np.random.Generator,
     labels: bool = True,
     others: bool = False,
+    rows: tuple[int, int] | None = None,
 ) -> SceneBatch:
     """A :class:`SceneBatch` from collated items, with the views of every item drawn by ``rng``;
-    ``others``: with a second input set (the draw of the rest is the same either way)."""
+    ``others``: with a second input set (the draw of the rest is the same either way).
+    ``rows = (first, size)``: the items are rows ``first, first + 1, ...`` of a batch of ``size``,
+    whose views are all drawn, so that every process of a data-parallel step, each collating
+    its own rows, takes the views one process would (and leaves ``rng`` where it would)."""
     for b in range(collated["rgb"].shape[0]):
         check_views(
             collated["rgb"][b].numpy(),
@@ -165,7 +169,11 @@ def to_batch(
         )
     views = view_batch(collated["rgb"], collated["depth"], collated["intrinsics"], collated["world_T_cam"])
     b, s = views.depth.shape[:2]
-    inputs, query, targets, second = choose_views(s, b, input_views, target_views, rng)
+    first, size = (0, b) if rows is None else rows
+    if not 0 <= first <= size - b:
+        raise ConfigError(f"rows: expected {b} rows from {first} within a batch of {size}")
+    drawn = choose_views(s, size, input_views, target_views, rng)
+    inputs, query, targets, second = (None if v is None else v[first : first + b] for v in drawn)
     if others and second is None:
         raise ConfigError(f"data: scenes have {s} views, a second input set needs {2 * input_views + 1}")
     return SceneBatch(

@@ -13,6 +13,7 @@ from torch import Tensor, nn
 from torch.profiler import record_function
 
 from vbes.config import ConfigError
+from vbes.distributed import global_sum, mean_share
 from vbes.perception.detector import DetectorHead, detector_loss
 from vbes.perception.encoder2d import CropEncoder2D
 from vbes.perception.geometry import crop, occupancy_target
@@ -176,24 +177,27 @@ class SelectorNet(nn.Module):
 
 
 def afford_loss(logits: Tensor, labels: Tensor, mask: Tensor) -> Tensor:
-    """Eq. 2: BCE of the success labels, averaged over the behaviors actually tried."""
+    """Eq. 2: BCE of the success labels, averaged over the behaviors actually tried (in every
+    process of a data-parallel run: :func:`vbes.distributed.mean_share`)."""
     bce = nnf.binary_cross_entropy_with_logits(logits, labels, reduction="none")
-    return (bce * mask).sum() / mask.sum().clamp(min=1.0)
+    return mean_share((bce * mask).sum(), global_sum(mask.sum()))
 
 
 def choice_loss(logits: Tensor, labels: Tensor, mask: Tensor) -> Tensor:
     """``-log sum_{tried, succeeded} softmax(logits)`` over the tried behaviors (successes
-    weighted by their success rate), averaged over the scenes where any tried one succeeded."""
+    weighted by their success rate), averaged over the scenes where any tried one succeeded
+    (of every process of a data-parallel run)."""
     tried = mask > 0.5
     masked = logits.masked_fill(~tried, float("-inf"))
     wins = (labels * mask).clamp(0.0, 1.0)
     scenes = wins.sum(1) > 0
-    if not bool(scenes.any()):
+    count = global_sum(scenes.sum().to(logits.dtype))
+    if not bool(count > 0):
         return logits.sum() * 0.0
     log_p = torch.log_softmax(masked[scenes], dim=1)
     w = wins[scenes]
     picked = torch.logsumexp(log_p.masked_fill(w <= 0, float("-inf")) + torch.log(w.clamp(min=1e-12)), dim=1)
-    return -picked.mean()
+    return -mean_share(picked.sum(), count)
 
 
 def _over_view_sets(loss: Callable[[Tensor, Tensor, Tensor], Tensor], out: Outputs, batch: SceneBatch) -> Tensor:

@@ -19,6 +19,13 @@ any other difference is refused naming every differing field, unless
 (``config_changes`` in the checkpoints and summary.json, a TensorBoard text and a printed line).
 The model and the mode are never changed on resume (the weights and the optimizer would not
 fit); the library must be the checkpoint's, by names and by digest where both know it.
+
+In a process group of N (``torchrun``, or ``vbes train selector --ddp N``) the run is data
+parallel (DistributedDataParallel): every process draws the whole step's batch as one process
+would and loads, lifts and back-propagates only its own contiguous share of the rows; the
+losses' denominators are counted over all of them (:mod:`vbes.distributed`), so a step computes
+the one-process gradient. Rank 0 alone validates, writes the run folder and shows progress
+while the others wait; a checkpoint of N processes resumes in any number that divides the batch.
 """
 
 from __future__ import annotations
@@ -32,13 +39,16 @@ from typing import Any, TypeVar
 
 import numpy as np
 import torch
+from torch import nn
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
+from vbes import distributed
 from vbes.behaviors.base import mirror_permutation, turn_sources
 from vbes.config import ConfigError, to_dict
 from vbes.files import atomic_write_bytes, claim_folder, mark_folder
 from vbes.selector.batches import (
     DataSplits,
+    SceneBatch,
     behavior_prior,
     collate,
     mirror_item,
@@ -55,8 +65,8 @@ from vbes.selector.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from vbes.selector.config import TrainConfig
-from vbes.selector.model import SelectorNet, losses
+from vbes.selector.config import Mode, TrainConfig
+from vbes.selector.model import Outputs, SelectorNet, losses
 from vbes.selector.validate import headline, validate
 
 #: The kind of output a training run's folder holds (:func:`vbes.files.mark_folder`).
@@ -168,6 +178,27 @@ def _turns(config: TrainConfig, data: DataSplits) -> dict[int, list[int]] | None
     return _augmentation(config.turn, build)
 
 
+def check_processes(config: TrainConfig, world: int) -> None:
+    """One-line ConfigError unless every one of ``world`` processes gets an equal share of each
+    step's batch (the rows of every share then weigh alike in the mean of their gradients)."""
+    if config.batch_size % world:
+        raise ConfigError(
+            f"batch_size: expected a multiple of the world size ({world} processes), got {config.batch_size}"
+        )
+
+
+class _Forward(nn.Module):
+    """The network's training forward pass as a module's ``forward``, for
+    DistributedDataParallel to wrap (it prepares the gradients' reduction there)."""
+
+    def __init__(self, net: SelectorNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, batch: SceneBatch, mode: Mode, crop_center: torch.Tensor | None) -> Outputs:
+        return self.net.forward_batch(batch, mode, crop_center)
+
+
 def learning_rate(config: TrainConfig, step: int) -> float:
     """The learning rate of step ``step`` (0-based): constant, or a cosine from ``lr`` to 0 at ``steps``."""
     if config.lr_schedule == "constant":
@@ -180,20 +211,26 @@ def _write_json(path: Path, value: Any) -> None:
 
 
 class _Run:
-    """The state of one training run and what it does at each step."""
+    """The state of one training run and what it does at each step (in a data-parallel run,
+    this process's part: its rows of each batch; rank 0's averaging and checkpoints)."""
 
     def __init__(
         self, config: TrainConfig, data: DataSplits, out: Path, init: Path | None, allow_config_change: bool = False
     ):
         self.config, self.data, self.out = config, data, out
         self.ckpt_path = out / "checkpoint.pt"
-        self.device = config.torch_device()
+        self.world, self.lead = distributed.world_size(), distributed.rank() == 0
+        share = config.batch_size // self.world
+        self.rows = (distributed.rank() * share, (distributed.rank() + 1) * share)
+        self.device = distributed.device(config.torch_device())
         torch.manual_seed(config.seed)
         self.net = SelectorNet(config.model, data.behaviors)
         self.step, self.elapsed, self.best, self.history = 0, 0.0, None, []
         self.config_changes: list[dict[str, Any]] = []
         self.changed: dict[str, list[Any]] = {}
-        resume = load_checkpoint(self.ckpt_path) if self.ckpt_path.exists() else None
+        resume = load_checkpoint(self.ckpt_path) if self.lead and self.ckpt_path.exists() else None
+        if self.world > 1:  # rank 0's checkpoint, so the others need not see its run folder
+            resume = distributed.broadcast_object(resume)
         if resume is not None:
             self._check_resume(resume, allow_config_change)
             self.net.load_state_dict(resume.get("raw_model", resume["model"]))
@@ -202,31 +239,57 @@ class _Run:
             self.config_changes = list(resume.get("config_changes") or [])
             if self.changed:
                 self.config_changes.append({"step": self.step, "changed": self.changed})
-            print(f"resumed from step {self.step} of {config.steps} ({self.ckpt_path})")
+            self._say(f"resumed from step {self.step} of {config.steps} ({self.ckpt_path})")
             if self.changed:
-                print(f"config changed at step {self.step}: {_describe(self.changed, 'before', 'now')}")
-        elif init is not None:
+                self._say(f"config changed at step {self.step}: {_describe(self.changed, 'before', 'now')}")
+        elif init is not None and self.lead:  # the other processes get rank 0's weights from DDP
             added = init_from(self.net, init)
             if added:
-                print(f"new keys for {len(added)} behaviors: {', '.join(added)}")
+                self._say(f"new keys for {len(added)} behaviors: {', '.join(added)}")
         self.net.to(self.device)
         self.mirror = _mirror(config, data)
         self.turns = _turns(config, data)
         self.weights = object_weights(data.train) if config.sample == "objects" else None
-        if config.use_labels:
+        if config.use_labels and self.lead:
             self.net.behavior_prior = behavior_prior(data.train)
-        self.average = None
-        if config.ema_decay is not None:
-            self.average = AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))
-        elif config.swa_from is not None:
-            self.average = AveragedModel(self.net, use_buffers=True)
-        if self.average is not None and resume is not None and "raw_model" in resume:
-            self.average.module.load_state_dict(resume["model"])
-            self.average.n_averaged.fill_(resume["ema_updates"])
+        self.average = self._average(resume) if self.lead else None
         self.optimizer = torch.optim.Adam(self.net.trainable(config.mode), lr=config.lr)
         if resume is not None:
             self.optimizer.load_state_dict(resume["optimizer"])
         self.net.train()
+        self.forward: Callable[..., Outputs] = self.net.forward_batch
+        if self.world > 1:
+            ids = None if self.device.type == "cpu" else [self.device]
+            self.forward = nn.parallel.DistributedDataParallel(
+                _Forward(self.net), device_ids=ids, find_unused_parameters=self._leaves_parameters_unused()
+            )
+
+    def _leaves_parameters_unused(self) -> bool:
+        """Whether a step leaves some parameter without a gradient (DistributedDataParallel must
+        then look for them each step): in modes keys and pretrain, and in mode joint where the
+        scenes have no view to spare for view prediction."""
+        config = self.config
+        if config.mode != "joint":
+            return True
+        views = int(np.shape(self.data.train[0]["rgb"])[0])
+        return config.model.features == "grid3d" and views <= config.input_views
+
+    def _say(self, line: str) -> None:
+        if self.lead:
+            print(line)
+
+    def _average(self, resume: dict[str, Any] | None) -> AveragedModel | None:
+        """The moving average or weight average of ``ema_decay`` / ``swa_from`` (None: neither),
+        as the checkpoint left it."""
+        config, average = self.config, None
+        if config.ema_decay is not None:
+            average = AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))
+        elif config.swa_from is not None:
+            average = AveragedModel(self.net, use_buffers=True)
+        if average is not None and resume is not None and "raw_model" in resume:
+            average.module.load_state_dict(resume["model"])
+            average.n_averaged.fill_(resume["ema_updates"])
+        return average
 
     @property
     def averaged(self) -> int:
@@ -263,36 +326,46 @@ class _Run:
             self.changed["data (collection plans)"] = [have, asked]
 
     def train_step(self) -> dict[str, float]:
-        """One optimizer step on the batch of this step (drawn by a generator seeded by the step)."""
+        """One optimizer step on the batch of this step, drawn by a generator seeded by the step:
+        scenes, mirror flips, turns, views and crop jitter of the whole batch, of which this
+        process loads and computes its rows alone; returns the terms of the whole batch."""
         config, train = self.config, self.data.train
         rng = np.random.default_rng([config.seed, self.step])
         set_epoch(train, self.step * config.batch_size // len(train))
         index = rng.choice(len(train), config.batch_size, replace=len(train) < config.batch_size, p=self.weights)
-        scenes = [train[int(i)] for i in index]
-        if self.mirror is not None:
-            y0 = float(config.model.table_top_center[1])
-            flips = rng.random(len(scenes)) < 0.5
-            scenes = [mirror_item(s, y0, self.mirror) if f else s for s, f in zip(scenes, flips, strict=True)]
-        if self.turns is not None:
-            turns = rng.integers(0, 4, size=len(scenes))
-            scenes = [turn_item(s, int(k), self.turns[int(k)]) if k else s for s, k in zip(scenes, turns, strict=True)]
-        items = collate(scenes)
-        batch = to_batch(items, config.input_views, config.target_views, rng, others=config.view_consistency)
+        flips = rng.random(len(index)) < 0.5 if self.mirror is not None else np.zeros(len(index), dtype=bool)
+        turns = rng.integers(0, 4, size=len(index)) if self.turns is not None else np.zeros(len(index), dtype=int)
+        first, last = self.rows
+        scenes = [self._scene(int(index[i]), bool(flips[i]), int(turns[i])) for i in range(first, last)]
+        rows = (first, config.batch_size)
+        batch = to_batch(
+            collate(scenes), config.input_views, config.target_views, rng, others=config.view_consistency, rows=rows
+        )
         batch = batch.to(self.device)
         at = None
         if config.crop_jitter > 0:
-            noise = rng.normal(0.0, config.crop_jitter, size=tuple(batch.box_center.shape))
+            noise = rng.normal(0.0, config.crop_jitter, size=(config.batch_size, 3))[first:last]
             at = batch.box_center + torch.as_tensor(noise, dtype=batch.box_center.dtype, device=self.device)
-        terms = losses(self.net, self.net.forward_batch(batch, config.mode, at), batch, config.loss)
+        terms = losses(self.net, self.forward(batch, config.mode, at), batch, config.loss)
         for group in self.optimizer.param_groups:
             group["lr"] = learning_rate(config, self.step)
         self.optimizer.zero_grad(set_to_none=True)
         terms["total"].backward()
         self.optimizer.step()
         self.step += 1
-        if self.config.ema_decay is not None:
-            self.average.update_parameters(self.net)  # type: ignore[union-attr]
-        return {k: float(v.detach()) for k, v in terms.items()}
+        if self.config.ema_decay is not None and self.average is not None:
+            self.average.update_parameters(self.net)
+        values = distributed.global_mean(torch.stack([v.detach() for v in terms.values()]))
+        return dict(zip(terms, values.tolist(), strict=True))
+
+    def _scene(self, index: int, flip: bool, turns: int) -> dict[str, Any]:
+        """Training scene ``index``, mirrored and then turned as drawn."""
+        scene = self.data.train[index]
+        if flip:
+            scene = mirror_item(scene, float(self.config.model.table_top_center[1]), self.mirror)  # type: ignore[arg-type]
+        if turns:
+            scene = turn_item(scene, turns, self.turns[turns])  # type: ignore[index]
+        return scene
 
     def validate(self, elapsed: float) -> dict[str, Any]:
         """Validate (averaging first, from ``swa_from`` on), record, and keep best.pt when the
@@ -301,7 +374,8 @@ class _Run:
         swa = config.swa_from is not None and self.step >= config.swa_from
         if swa:
             self.average.update_parameters(self.net)  # type: ignore[union-attr]
-        metrics = validate(self.served, self.data.val, config, config.val_scenes)
+        with distributed.alone():  # rank 0 validates alone: no collective in its losses
+            metrics = validate(self.served, self.data.val, config, config.val_scenes)
         metrics.update(step=self.step, elapsed_s=round(elapsed, 1))
         if swa:
             metrics["averaged"] = self.averaged
@@ -323,6 +397,7 @@ class _Run:
         return metrics
 
     def checkpoint(self) -> None:
+        """Write checkpoint.pt (rank 0's, the only one; ``world_size`` for information only)."""
         raw = {} if self.average is None else {"raw_model": self.net.state_dict(), "ema_updates": self.averaged}
         save_checkpoint(
             self.ckpt_path,
@@ -338,6 +413,7 @@ class _Run:
             history=self.history,
             config_changes=self.config_changes,
             data_plans=self.data.plans,
+            world_size=self.world,
         )
 
 
@@ -358,29 +434,55 @@ def train_selector(
     ``out`` must be new, empty or a selector run (a ConfigError otherwise: never writes into
     a data store), and a run there must have its checkpoint.pt (one that lost it is refused,
     never restarted over its best.pt and history); ``allow_config_change``: resume with a config that differs from the
-    checkpoint's beyond :data:`FREE_ON_RESUME`, recording the change."""
+    checkpoint's beyond :data:`FREE_ON_RESUME`, recording the change. In a process group
+    (:mod:`vbes.distributed`) every process calls it; rank 0 alone reads and writes ``out``,
+    and the others return the steps and why they stopped."""
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
     config.validate()
+    check_processes(config, distributed.world_size())
     _check_data(config, data)
-    out = claim_folder(Path(out), RUN_KIND, recognise=is_selector_run)
-    refuse_lost_checkpoint(out)
+    out, lead = Path(out), distributed.rank() == 0
+    if lead:
+        out = claim_folder(out, RUN_KIND, recognise=is_selector_run)
+        refuse_lost_checkpoint(out)
     run = _Run(config, data, out, init, allow_config_change)
-    out.mkdir(parents=True, exist_ok=True)
-    mark_folder(out, RUN_KIND)
+    start, writer = run.step, None
+    if lead:
+        out.mkdir(parents=True, exist_ok=True)
+        mark_folder(out, RUN_KIND)
+        writer = SummaryWriter(log_dir=str(out / "tb"), purge_step=start)
+        if run.changed:
+            writer.add_text("config_change", _describe(run.changed, "before", "now"), start)
+    desc = f"train selector ({config.preset})"
+    bar = tqdm(total=config.steps, initial=start, desc=desc, disable=not progress or not lead)
+    stopped, train_s = _train(run, writer, bar)
+    bar.close()
+    if writer is not None:
+        writer.close()
+    if stopped == "time limit" and run.step > start and lead:
+        run.checkpoint()
+    summary = _summary(run, start, stopped, train_s) if lead else {"steps": run.step, "stopped_by": stopped}
+    if lead:
+        _write_json(out / "summary.json", summary)
+        _write_json(out / "config.json", to_dict(config))
+    distributed.barrier()  # every process returns once the run folder is whole
+    return summary
+
+
+def _train(run: _Run, writer: Any, bar: Any) -> tuple[str, float]:
+    """Steps until ``steps`` or the time limit (rank 0's clock decides for every process),
+    logging, validating and checkpointing on the way (rank 0; the others wait); returns why it
+    stopped and the seconds of the training steps alone."""
+    config, lead = run.config, run.lead
     start = run.step
-    writer = SummaryWriter(log_dir=str(out / "tb"), purge_step=start)
-    if run.changed:
-        writer.add_text("config_change", _describe(run.changed, "before", "now"), start)
-    bar = tqdm(total=config.steps, initial=start, desc=f"train selector ({config.preset})", disable=not progress)
     limit_s = None if config.time_limit_min is None else 60.0 * config.time_limit_min
     running: dict[str, list[float]] = {}
-    stopped, train_s = "steps", 0.0
+    train_s = 0.0
     while run.step < config.steps:
-        if limit_s is not None and run.elapsed >= limit_s:
-            stopped = "time limit"
-            break
+        if limit_s is not None and distributed.agree(run.elapsed >= limit_s):
+            return "time limit", train_s
         tick = time.perf_counter()
         for k, v in run.train_step().items():
             running.setdefault(k, []).append(v)
@@ -388,26 +490,33 @@ def train_selector(
         step, last = run.step, run.step == config.steps
         if step % config.log_every == 0 or last:
             means = {k: float(np.mean(v)) for k, v in running.items()}
-            for k, v in means.items():
-                writer.add_scalar(f"train/{k}", v, step)
-            writer.add_scalar("train/samples_per_s", config.batch_size * (step - start) / max(train_s, 1e-9), step)
+            if writer is not None:
+                for k, v in means.items():
+                    writer.add_scalar(f"train/{k}", v, step)
+                writer.add_scalar("train/samples_per_s", config.batch_size * (step - start) / max(train_s, 1e-9), step)
             bar.set_postfix(loss=f"{means['total']:.3f}")
             running = {}
         bar.update()
-        if step % config.val_every == 0 or last:
+        validating = step % config.val_every == 0 or last
+        if validating and lead:
             metrics = run.validate(run.elapsed + time.perf_counter() - tick)
             for k, v in metrics.items():
                 if isinstance(v, float):
                     writer.add_scalar(f"val/{k}", v, step)
         run.elapsed += time.perf_counter() - tick
-        if step % config.checkpoint_every == 0 or last:
+        saving = step % config.checkpoint_every == 0 or last
+        if saving and lead:
             run.checkpoint()
-    bar.close()
-    writer.close()
-    if stopped == "time limit" and run.step > start:
-        run.checkpoint()
+        if validating or saving:
+            distributed.barrier()
+    return "steps", train_s
+
+
+def _summary(run: _Run, start: int, stopped: str, train_s: float) -> dict[str, Any]:
+    """What summary.json records of a run (rank 0's view of it)."""
+    config, data = run.config, run.data
     trained = run.step - start
-    summary = {
+    return {
         "preset": config.preset,
         "mode": config.mode,
         "library": data.library,
@@ -423,10 +532,8 @@ def train_selector(
         "stopped_by": stopped,
         "elapsed_s": round(run.elapsed, 1),
         "samples_per_s": round(config.batch_size * trained / max(train_s, 1e-9), 2) if trained else None,
+        "world_size": run.world,
         "best": run.best,
         "last": run.history[-1] if run.history else None,
         "config_changes": run.config_changes,
     }
-    _write_json(out / "summary.json", summary)
-    _write_json(out / "config.json", to_dict(config))
-    return summary
