@@ -159,3 +159,24 @@ def test_train_selector_help_names_both_launchers(capsys):
         main(["train", "selector", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "--ddp N" in text and "torchrun --nproc-per-node N -m vbes train selector" in text
+
+
+def test_bf16_autocast_trains_close_to_fp32_and_auto_is_fp32_on_cpu(scenes, tmp_path):
+    """The mixed-precision path GPUs take (bf16 autocast), run on the CPU: the same steps
+    give finite losses within bf16's rounding of the fp32 ones, and checkpoints hold fp32."""
+    assert not replace(preset("tiny"), precision="auto").autocast()  # a CPU run stays fp32
+    assert replace(preset("tiny"), precision="bf16").autocast()
+    with pytest.raises(ConfigError, match="precision: expected auto, fp32 or bf16, got 'fp16'"):
+        replace(preset("tiny"), precision="fp16").validate()
+    first = {}
+    for precision in ("fp32", "bf16"):
+        config = replace(preset("tiny"), steps=2, val_every=2, checkpoint_every=2, log_every=1, precision=precision)
+        out = tmp_path / precision
+        train_selector(config, scenes, out, progress=False)
+        events = EventAccumulator(str(out / "tb"))
+        events.Reload()
+        first[precision] = events.Scalars("train/total")[0].value
+        state = load_checkpoint(out / "checkpoint.pt")["model"]
+        assert all(v.dtype != torch.bfloat16 for v in state.values())
+    assert np.isfinite(first["bf16"]) and first["bf16"] != first["fp32"]
+    assert first["bf16"] == pytest.approx(first["fp32"], rel=0.05)

@@ -25,6 +25,11 @@ OLD_OPTIONS = [
     "--turn", "--sample", "--choice-margin", "--seed", "--device", "--no-progress", "--threads",
 ]  # fmt: skip
 
+#: Options added since the flags were derived, each tested where its feature is (tests/test_distributed.py):
+#: the TrainConfig flag --precision and the launcher option --ddp.
+ADDED_FLAGS = ["--precision"]
+ADDED_OPTIONS = ["--ddp", *ADDED_FLAGS]
+
 #: The old parser's TrainConfig flags: option -> add_argument keywords (types and choices as they were).
 OLD_FLAGS = {
     "--mode": {"choices": ["joint", "pretrain", "keys"]},
@@ -149,7 +154,7 @@ def both(argv: list[str]) -> tuple[dict | str, dict | str]:
 
 
 def test_flags_are_the_old_mappings():
-    assert sorted(f.option for f in TRAIN_FLAGS.flags) == sorted(OLD_FLAGS)
+    assert sorted(f.option for f in TRAIN_FLAGS.flags) == sorted([*OLD_FLAGS, *ADDED_FLAGS])
     assert {opt for argv in ALONE for opt in argv if opt.startswith("--")} == set(OLD_FLAGS)
 
 
@@ -253,7 +258,7 @@ def test_flags_bad_batch_size_prints_one_line_and_exits_2(value, tmp_path, capsy
 def test_flags_keep_every_old_option_of_train_selector():
     options = [o for a in train_selector_parser()._actions for o in a.option_strings]
     assert [o for o in OLD_OPTIONS if o not in options] == []
-    assert sorted(options) == sorted(OLD_OPTIONS)  # and no new ones
+    assert sorted(options) == sorted([*OLD_OPTIONS, *ADDED_OPTIONS])  # and no other new ones
 
 
 def test_flags_parser_loads_no_config_until_needed():

@@ -63,6 +63,7 @@ TRAIN_FLAGS = ConfigFlags(
         "choice_margin",
         "seed",
         "device",
+        "precision",
     ],
     presets="vbes.selector.config:PRESETS",
 )

@@ -178,6 +178,10 @@ class TrainConfig:
     ``sim:`` data."""
     device: str = "cpu"
     """Where the network runs: cpu, cuda, cuda:1, ..."""
+    precision: Literal["auto", "fp32", "bf16"] = "auto"
+    """Training's forward pass: bf16 autocast (convolutions and matmuls in bfloat16, losses,
+    lifts and the optimizer in float32), fp32 throughout, or auto: bf16 on a GPU, fp32 on a CPU
+    (this project's CPUs have no bf16 arithmetic: emulated, it is slower). Validation is fp32."""
 
     def validate(self) -> None:
         self.model.validate()
@@ -211,7 +215,12 @@ class TrainConfig:
         require(0 < self.val_fraction < 1, "val_fraction", "a fraction in (0, 1)", self.val_fraction)
         limit = self.time_limit_min
         require(limit is None or limit > 0, "time_limit_min", "a positive number of minutes", limit)
+        require(self.precision in ("auto", "fp32", "bf16"), "precision", "auto, fp32 or bf16", self.precision)
         self.torch_device()
+
+    def autocast(self) -> bool:
+        """Whether training's forward pass runs under bf16 autocast (see ``precision``)."""
+        return self.precision == "bf16" or (self.precision == "auto" and self.torch_device().type == "cuda")
 
     def torch_device(self):
         """The device, refused with a one-line error where this machine lacks it."""

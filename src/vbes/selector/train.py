@@ -46,6 +46,7 @@ from vbes import distributed
 from vbes.behaviors.base import mirror_permutation, turn_sources
 from vbes.config import ConfigError, to_dict
 from vbes.files import atomic_write_bytes, claim_folder, mark_folder
+from vbes.perception import kernels
 from vbes.selector.batches import (
     DataSplits,
     SceneBatch,
@@ -74,10 +75,10 @@ RUN_KIND = "selector run"
 
 #: TrainConfig fields a resumed run may change without ``allow_config_change``: the step to
 #: stop at (to extend a run; not under the cosine schedule, whose learning rates follow it),
-#: the time limit, the device and how often it logs and checkpoints. Everything else changes
+#: the time limit, the device and its precision, and how often it logs and checkpoints. Everything else changes
 #: what the steps compute or what validation measures (data split, views, losses, averaging,
 #: validation cadence and scenes, best.pt's figure).
-FREE_ON_RESUME = ("steps", "time_limit_min", "device", "log_every", "checkpoint_every")
+FREE_ON_RESUME = ("steps", "time_limit_min", "device", "precision", "log_every", "checkpoint_every")
 
 
 def is_selector_run(path: Path) -> bool:
@@ -253,7 +254,9 @@ class _Run:
         if config.use_labels and self.lead:
             self.net.behavior_prior = behavior_prior(data.train)
         self.average = self._average(resume) if self.lead else None
-        self.optimizer = torch.optim.Adam(self.net.trainable(config.mode), lr=config.lr)
+        self.autocast = config.autocast()
+        fused = kernels.current().fused_adam and self.device.type in ("cpu", "cuda")
+        self.optimizer = torch.optim.Adam(self.net.trainable(config.mode), lr=config.lr, fused=fused or None)
         if resume is not None:
             self.optimizer.load_state_dict(resume["optimizer"])
         self.net.train()
@@ -346,7 +349,8 @@ class _Run:
         if config.crop_jitter > 0:
             noise = rng.normal(0.0, config.crop_jitter, size=(config.batch_size, 3))[first:last]
             at = batch.box_center + torch.as_tensor(noise, dtype=batch.box_center.dtype, device=self.device)
-        terms = losses(self.net, self.forward(batch, config.mode, at), batch, config.loss)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.autocast):
+            terms = losses(self.net, self.forward(batch, config.mode, at), batch, config.loss)
         for group in self.optimizer.param_groups:
             group["lr"] = learning_rate(config, self.step)
         self.optimizer.zero_grad(set_to_none=True)
