@@ -13,7 +13,8 @@ from vbes import geometry
 from vbes.config import ConfigError
 from vbes.objects import default_objects
 from vbes.sim import ENV_IDS, OBS_LAYOUT, unpack_observation
-from vbes.sim.env import OBS_DIM
+from vbes.sim.env import OBS_DIM, _gripper_rotation, _matrix_to_quat
+from vbes.sim.scene import FINGER_RANGE, GRIP_OFFSET
 from vbes.sim.scripted import servo_action
 
 
@@ -351,3 +352,145 @@ def test_abstract_state_carries_the_observation_only_when_asked():
     obs, *_ = env.step(np.zeros(4, dtype=np.float32))
     assert np.array_equal(raw.abstract_state(observation=True).observation, obs["observation"])
     env.close()
+
+
+def reference_outputs(raw, goal):
+    """Observation, distance and off-table flag of the state just stepped to, by the plain
+    NumPy formulas of the observation layout (the env builds them on a scalar fast path)."""
+    s, d = raw.scene, raw.data
+    ob = s.object_body
+    pts = d.xmat[ob].reshape(3, 3) @ np.ascontiguousarray(s.obj.hull_vertices.T)
+    lo, hi = pts.min(axis=1), pts.max(axis=1)
+    grip_vel = np.empty(6)
+    mujoco.mj_objectVelocity(s.model, d, mujoco.mjtObj.mjOBJ_SITE, s.grip_site, grip_vel, 0)
+    gp, c, quat = d.site_xpos[s.grip_site], d.xipos[ob], d.xquat[ob]
+    qv = d.qvel[s.object_qvel : s.object_qvel + 6]
+    vec = np.concatenate(
+        [
+            gp,
+            d.xmat[s.gripper_body].reshape(3, 3)[:, :2].T.ravel(),
+            d.qpos[np.sort(s.finger_qpos)],  # the two finger joints in model order
+            c,
+            c - gp,
+            d.xpos[ob] + (lo + hi) / 2,
+            (hi - lo) / 2,
+            quat if quat[0] >= 0 else -quat,
+            qv,
+            grip_vel[3:],
+            d.qvel[np.sort(s.finger_qvel)],
+        ]
+    ).astype(np.float32)
+    ag = c.astype(np.float32)
+    gx, gy, gz = ag - goal
+    dist = math.sqrt(gx * gx + gy * gy + gz * gz)
+    return {"observation": vec, "achieved_goal": ag, "desired_goal": goal.astype(np.float32)}, dist, ag[2] < 0.37
+
+
+def assert_same_bits(a, b):
+    assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), (a, b)
+
+
+@pytest.mark.parametrize(
+    ("task", "options"),
+    [
+        ("push", {}),
+        ("grasp", {}),
+        ("push", {"control": {"orientation": "delta", "block_fingers": False}, "reward": "dense"}),
+    ],
+)
+def test_steps_match_the_numpy_reference_bit_for_bit(task, options):
+    """Every step's observation, reward, info and the commands written to MuJoCo equal,
+    bit for bit, what the NumPy formulas give, for actions held, repeated, zero (both
+    signs), out of range, float32, float64 and lists."""
+    env = gym.make(ENV_IDS[task], task={"max_episode_steps": 40}, **options)
+    raw = env.unwrapped
+    ctl = raw.config.control
+    rng = np.random.default_rng(3)
+    obs, _ = env.reset(seed=4)
+    s, d = raw.scene, raw.data
+    target, rot, fingers = raw._home.copy(), raw._home_rot.copy(), raw._start_fingers
+    success_ever, n = False, env.action_space.shape[0]
+    for t in range(40):
+        if t % 6 == 0:  # held for two more steps
+            a = rng.uniform(-1.4, 1.4, n)
+        elif t % 6 == 3:
+            a = np.zeros(n)
+        elif t % 6 == 4:  # then -0.0, held once
+            a = -np.zeros(n)
+        action = [a.astype(np.float32), a, a.tolist()][t % 3]
+        obs, reward, terminated, truncated, info = env.step(action)
+        # the commands, from the action alone
+        ac = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        target = (target + ac[:3] * ctl.max_dpos).clip(raw._workspace_lo, raw._workspace_hi)
+        if ctl.orientation == "absolute":
+            rot = geometry.gripper_rotation(ac[3] * math.pi, (ac[4] + 1.0) * math.pi / 4, ac[5] * math.pi)
+        elif ctl.orientation == "delta":
+            yaw, el, roll = geometry.gripper_angles(rot)
+            dr = ac[3:6] * ctl.max_drot
+            rot = geometry.gripper_rotation(yaw + dr[0], float(np.clip(el + dr[1], 0.0, math.pi / 2)), roll + dr[2])
+        if not ctl.block_fingers:
+            fingers = (ac[-1] + 1.0) / 2.0
+        assert_same_bits(d.mocap_pos[s.mocap], target - rot @ GRIP_OFFSET)
+        assert_same_bits(d.mocap_quat[s.mocap], geometry.matrix_to_quat(rot))
+        assert_same_bits(d.ctrl[s.finger_actuators], np.full(2, fingers * FINGER_RANGE))
+        cmd_pos, cmd_rot = raw.commanded_pose
+        assert_same_bits(cmd_pos, target)
+        assert_same_bits(cmd_rot, rot)
+        # the outputs, from the state
+        ref, dist, off_table = reference_outputs(raw, raw._goal)
+        assert list(obs) == list(ref)
+        for key in ref:
+            assert_same_bits(obs[key], ref[key])
+        at_goal = dist < raw.config.task.distance_threshold
+        success_ever |= at_goal
+        expected = {
+            "is_success": float(success_ever if raw.config.task.success_at == "any_step" else at_goal),
+            "at_goal": at_goal,
+            "distance": dist,
+            "off_table": bool(off_table),
+            "blowup": False,
+        }
+        assert info == expected and [type(v) for v in info.values()] == [type(v) for v in expected.values()]
+        threshold = raw.config.task.distance_threshold
+        expected_reward = -dist if raw.config.reward == "dense" else -float(dist >= threshold)
+        assert reward == expected_reward and type(reward) is float
+        assert (terminated, truncated) == (bool(off_table), t == 39)
+        if terminated:
+            break
+    env.close()
+
+
+def test_object_box_is_the_exact_hull_box_for_any_rotation():
+    env = gym.make(ENV_IDS["push"])
+    raw = env.unwrapped
+    rng = np.random.default_rng(0)
+    for i in range(len(raw.objects)):
+        env.reset(seed=0, options={"object": i})
+        s, d = raw.scene, raw.data
+        hull = np.ascontiguousarray(s.obj.hull_vertices.T)
+        quarter = [
+            geometry.rot_z(k * math.pi / 2) @ geometry.rot_x(j * math.pi / 2) for k in range(4) for j in range(4)
+        ]
+        random = [np.linalg.qr(rng.standard_normal((3, 3)))[0] for _ in range(200)]
+        for rot in [np.eye(3), *quarter, *random]:
+            d.xmat[s.object_body] = rot.ravel()
+            pts = rot @ hull
+            lo, hi = pts.min(axis=1), pts.max(axis=1)
+            state = raw.abstract_state()
+            assert_same_bits(state.box_center, d.xpos[s.object_body] + (lo + hi) / 2)
+            assert_same_bits(state.box_half_extents, (hi - lo) / 2)
+    env.close()
+
+
+def test_fast_rotation_helpers_equal_the_geometry_functions_bit_for_bit():
+    rng = np.random.default_rng(1)
+    special = [0.0, -0.0, math.pi, -math.pi, math.pi / 2, -math.pi / 2, math.pi / 4, 1e-300]
+    angles = [tuple(rng.uniform(-4.0, 4.0, 3)) for _ in range(3000)]
+    angles += [(a, b, c) for a in special for b in special for c in special]
+    for yaw, elevation, roll in angles:
+        rot = geometry.gripper_rotation(yaw, elevation, roll)
+        assert_same_bits(_gripper_rotation(yaw, elevation, roll), rot)
+        assert_same_bits(_matrix_to_quat(rot), geometry.matrix_to_quat(rot))
+    for _ in range(1000):  # any matrix, all four branches of Shepperd's method
+        mat = rng.standard_normal((3, 3))
+        assert_same_bits(_matrix_to_quat(mat), geometry.matrix_to_quat(mat))

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import statistics
+import time
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -12,25 +15,33 @@ from vbes.sim import ENV_IDS
 
 def bench_sim(task: str = "push", steps: int = 200, renders: int = 30, rounds: int = 5) -> list[Comparison]:
     """Measure env control steps and multi-view observations against bare MuJoCo calls on
-    the same compiled model."""
+    the same compiled model, and the Python time of a step alone."""
     env = gym.make(ENV_IDS[task], task={"max_episode_steps": 10**9})
     env.reset(seed=0)
     raw = env.unwrapped
     model = raw.scene.model
     substeps = raw.config.control.substeps
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    # One step before copying, so that what the timed steps command is in place (grasp: the
+    # gripper turned to the action's pose, the fingers half open): the bare copy then
+    # simulates the very trajectory env.step does, and the ratio is the env's own cost, not
+    # a cheaper or dearer physics state.
+    env.step(action)
     bare_data = mujoco.MjData(model)
     mujoco.mj_copyData(bare_data, model, raw.data)
-    action = np.zeros(env.action_space.shape, dtype=np.float32)
 
+    step = compare(
+        f"{task} env.step (gym.make) vs mj_step x{substeps}",
+        lambda: mujoco.mj_step(model, bare_data, nstep=substeps),
+        lambda: env.step(action),
+        calls=steps,
+        rounds=rounds,
+        unit="control step",
+    )
+    python = python_step_time(env, action, calls=5 * steps, rounds=rounds)
     results = [
-        compare(
-            f"{task} env.step (gym.make) vs mj_step x{substeps}",
-            lambda: mujoco.mj_step(model, bare_data, nstep=substeps),
-            lambda: env.step(action),
-            calls=steps,
-            rounds=rounds,
-            unit="control step",
-        )
+        step,
+        Comparison(f"{task} env.step Python alone (mj_step a no-op)", "python", step.baseline, python),
     ]
 
     drawn = [(int(raw.scene.rig_cameras[i]), cam) for i, cam in raw._episode_views]
@@ -59,12 +70,45 @@ def bench_sim(task: str = "push", steps: int = 200, renders: int = 30, rounds: i
     return results
 
 
+def python_step_time(env: gym.Env, action: np.ndarray, calls: int, rounds: int) -> float:
+    """Seconds per ``env.step`` outside physics: the step timed with ``mujoco.mj_step``
+    replaced by a no-op (median over rounds). Everything else runs as usual (the wrappers,
+    the action, the observation, reward and info), on a state that stands still. Its caches
+    stay warm, so this is a lower bound on what the step adds to the physics."""
+    real = mujoco.mj_step
+    stubbed = 0
+
+    def no_physics(*args: object, **kwargs: object) -> None:
+        nonlocal stubbed
+        stubbed += 1
+
+    times = []
+    mujoco.mj_step = no_physics
+    try:
+        env.step(action)
+        for _ in range(rounds):
+            start = time.perf_counter()
+            for _ in range(calls):
+                env.step(action)
+            times.append((time.perf_counter() - start) / calls)
+    finally:
+        mujoco.mj_step = real
+    if stubbed != calls * rounds + 1:
+        raise RuntimeError("bench sim: env.step did not call mujoco.mj_step, so its Python time cannot be isolated")
+    return statistics.median(times)
+
+
 def format_results(results: list[Comparison]) -> str:
     lines = [f"{'measurement':<52} {'baseline':>12} {'vbes':>12} {'ratio':>7}"]
     for r in results:
         if r.unit == "control step":
             b, c = f"{1 / r.baseline:8.0f} st/s", f"{1 / r.candidate:8.0f} st/s"
+            ratio = f"{r.ratio:6.2f}x"
+        elif r.unit == "python":  # baseline: the bare physics step; ratio: the share it adds
+            b, c = f"{r.baseline * 1e6:8.0f} us", f"{r.candidate * 1e6:8.1f} us"
+            ratio = f"{r.ratio:+6.2f}x"
         else:
             b, c = f"{r.baseline * 1e3:8.2f} ms", f"{r.candidate * 1e3:8.2f} ms"
-        lines.append(f"{r.name:<52} {b:>12} {c:>12} {r.ratio:6.2f}x")
+            ratio = f"{r.ratio:6.2f}x"
+        lines.append(f"{r.name:<52} {b:>12} {c:>12} {ratio}")
     return "\n".join(lines)

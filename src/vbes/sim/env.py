@@ -13,6 +13,7 @@ gripper follows the target through the mocap weld.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -49,6 +50,8 @@ for _name, _size in OBS_LAYOUT:
     OBS_SLICES[_name] = slice(_start, _start + _size)
     _start += _size
 OBS_DIM = _start
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+_OBJ_SITE = int(mujoco.mjtObj.mjOBJ_SITE)  # a plain int is converted faster than the enum
 
 
 def unpack_observation(obs: np.ndarray) -> dict[str, np.ndarray]:
@@ -220,6 +223,24 @@ class TabletopEnv(gym.Env):
         self._workspace_hi = table + [0.45, 0.55, 0.6]
         self._blowup_lo = (self._workspace_lo - 0.3).tolist()
         self._blowup_hi = (self._workspace_hi + 0.3).tolist()
+        # step() reads these as Python floats (the config is fixed at construction, as the
+        # action space and the blocked fingers already are).
+        self._step_consts = _StepConsts(
+            workspace_lo=self._workspace_lo.tolist(),
+            workspace_hi=self._workspace_hi.tolist(),
+            off_table_z=float(table[2] - 0.03),
+            max_dpos=cfg.control.max_dpos,
+            max_drot=cfg.control.max_drot,
+            orientation=cfg.control.orientation,
+            block_fingers=cfg.control.block_fingers,
+            substeps=cfg.control.substeps,
+            threshold=cfg.task.distance_threshold,
+            any_step=cfg.task.success_at == "any_step",
+            dense=cfg.reward == "dense",
+            max_steps=cfg.task.max_episode_steps,
+            max_speed=cfg.max_object_speed,
+            views=cfg.include_views,
+        )
         act_dim = 4 if cfg.control.orientation == "fixed" else 7
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(act_dim,), dtype=np.float32)
         self._action_shape = (act_dim,)
@@ -245,6 +266,7 @@ class TabletopEnv(gym.Env):
         self._models: dict[str, tuple[SceneModel, np.ndarray]] = {}
         self.scene: SceneModel | None = None
         self.data: mujoco.MjData | None = None
+        self._v: _DataViews | None = None
         self._renderer: MultiViewRenderer | None = None
         self._episode_views: list[tuple[int, Any]] = []
 
@@ -316,12 +338,10 @@ class TabletopEnv(gym.Env):
         d = self.data
         assert scene is not None and d is not None
         _set_state(m, d, self._home_state)
-        self._target_pos = self._home.copy()
-        self._target_rot = self._home_rot.copy()
-        self._target_quat = geometry.matrix_to_quat(self._target_rot)
-        self._grip_offset = self._target_rot @ GRIP_OFFSET
+        self._target_pos: list[float] = self._home.tolist()
+        self._set_target_rot(self._home_rot.copy())
         self._fingers = self._start_fingers
-        self._apply_target(scene, d, self._target_pos, self._target_rot, self._fingers)
+        self._apply_target(scene, d, self._home, self._target_rot, self._fingers)
 
         task = self.config.task
         yaw = float(rng.uniform(0.0, 2 * math.pi)) if yaw is None else float(yaw)
@@ -352,7 +372,7 @@ class TabletopEnv(gym.Env):
         self._success_ever = False
         self._blowup: str | None = None
         self._warnings = int(self._v.warnings.sum())
-        obs = self._observation()
+        obs = self._observation()[0]
         info = {
             "is_success": 0.0,
             "blowup": False,
@@ -379,81 +399,102 @@ class TabletopEnv(gym.Env):
             return goal
         raise RuntimeError("task: could not sample a goal that satisfies the goal constraints")
 
-    def step(self, action: np.ndarray):
-        scene, d = self.scene, self.data
-        if scene is None or d is None:
-            raise RuntimeError("step() called before reset()")
-        m = scene.model
-        ctl = self.config.control
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != self._action_shape:
-            raise ValueError(f"action: expected shape {self._action_shape}, got {a.shape}")
-        a = a.clip(-1.0, 1.0)
-        target = self._target_pos + a[:3] * ctl.max_dpos
-        self._target_pos = target.clip(self._workspace_lo, self._workspace_hi)
-        if ctl.orientation == "absolute":
-            self._target_rot = geometry.gripper_rotation(a[3] * math.pi, (a[4] + 1.0) * math.pi / 4, a[5] * math.pi)
-            self._target_quat = None
-        elif ctl.orientation == "delta":
-            yaw, el, roll = geometry.gripper_angles(self._target_rot)
-            d_ang = a[3:6] * ctl.max_drot
-            self._target_rot = geometry.gripper_rotation(
-                yaw + d_ang[0], float(np.clip(el + d_ang[1], 0.0, math.pi / 2)), roll + d_ang[2]
-            )
-            self._target_quat = None
-        if not ctl.block_fingers:
-            self._fingers = (a[-1] + 1.0) / 2.0
-        v = self._v
-        if self._target_quat is None:
-            self._target_quat = geometry.matrix_to_quat(self._target_rot)
-            self._grip_offset = self._target_rot @ GRIP_OFFSET
-        v.mocap_pos[:] = self._target_pos - self._grip_offset
-        v.mocap_quat[:] = self._target_quat
-        v.ctrl_fingers[:] = self._fingers * FINGER_RANGE
-        mujoco.mj_step(m, d, nstep=ctl.substeps)
-        self._steps += 1
-        self._check_blowup()
+    def _set_target_rot(self, rot: np.ndarray, key: bytes | None = None) -> None:
+        """Command gripper rotation ``rot``; ``key`` names the action angles it came from."""
+        self._target_rot = rot
+        self._target_quat = _matrix_to_quat(rot)
+        self._grip_offset: list[float] = np.dot(rot, GRIP_OFFSET).tolist()  # rot @ GRIP_OFFSET
+        self._rot_key = key
 
-        obs = self._observation()
-        gx, gy, gz = obs["achieved_goal"] - self._goal
+    def step(self, action: np.ndarray):
+        # The hot path of every rollout: Python floats for the few scalars per step, NumPy
+        # only where it does real work (the rotations, the object's box, the float32 arrays
+        # returned). Every value is computed with the same IEEE operations as the NumPy
+        # expressions it replaces, so trajectories are bit-for-bit those of plain NumPy code
+        # (tests/test_sim.py checks them against independently computed values).
+        v = self._v
+        if v is None:
+            raise RuntimeError("step() called before reset()")
+        k = self._step_consts
+        if type(action) is np.ndarray and action.dtype in _FAST_DTYPES and action.shape == self._action_shape:
+            a = action.tolist()  # float32 -> float is exact, as the float64 cast was
+        else:
+            arr = np.asarray(action, dtype=np.float64)
+            if arr.shape != self._action_shape:
+                raise ValueError(f"action: expected shape {self._action_shape}, got {arr.shape}")
+            a = arr.tolist()
+        # np.clip(a, -1, 1), NaN kept
+        a = [-1.0 if x < -1.0 else (1.0 if x > 1.0 else x) for x in a]
+        # target + a[:3] * max_dpos, clipped to the workspace (unrolled: three scalars)
+        lo, hi, tp, dpos = k.workspace_lo, k.workspace_hi, self._target_pos, k.max_dpos
+        x, y, z = tp[0] + a[0] * dpos, tp[1] + a[1] * dpos, tp[2] + a[2] * dpos
+        tp[0] = lo[0] if x < lo[0] else (hi[0] if x > hi[0] else x)
+        tp[1] = lo[1] if y < lo[1] else (hi[1] if y > hi[1] else y)
+        tp[2] = lo[2] if z < lo[2] else (hi[2] if z > hi[2] else z)
+        if k.orientation == "absolute":
+            key = struct.pack("3d", a[3], a[4], a[5])
+            if key != self._rot_key:  # the rotation only changes with the angles commanded
+                rot = _gripper_rotation(a[3] * math.pi, (a[4] + 1.0) * math.pi / 4, a[5] * math.pi)
+                self._set_target_rot(rot, key)
+        elif k.orientation == "delta":
+            yaw, el, roll = geometry.gripper_angles(self._target_rot)
+            dr = k.max_drot
+            el += a[4] * dr
+            el = 0.0 if el < 0.0 else (math.pi / 2 if el > math.pi / 2 else el)
+            self._set_target_rot(_gripper_rotation(yaw + a[3] * dr, el, roll + a[5] * dr))
+        if not k.block_fingers:
+            self._fingers = (a[-1] + 1.0) / 2.0
+        off, mp = self._grip_offset, v.mocap_pos
+        mp[0] = tp[0] - off[0]
+        mp[1] = tp[1] - off[1]
+        mp[2] = tp[2] - off[2]
+        v.mocap_quat[:] = self._target_quat
+        fingers = self._fingers * FINGER_RANGE
+        v.ctrl_fingers[0] = fingers
+        v.ctrl_fingers[1] = fingers
+        mujoco.mj_step(v.model, v.data, k.substeps)
+        self._steps += 1
+
+        obs, centroid, obj_vel = self._observation()
+        if self._blowup is None:
+            self._check_blowup(centroid, obj_vel)
+        blowup = self._blowup is not None
+        ax, ay, az = obs["achieved_goal"].tolist()
+        gx, gy, gz = self._goal.tolist()
+        gx, gy, gz = ax - gx, ay - gy, az - gz
         dist = math.sqrt(gx * gx + gy * gy + gz * gz)
-        threshold = self.config.task.distance_threshold
-        at_goal = dist < threshold and self._blowup is None
+        threshold = k.threshold
+        at_goal = dist < threshold and not blowup
         self._success_ever |= at_goal
-        success = self._success_ever if self.config.task.success_at == "any_step" else at_goal
-        off_table = bool(obs["achieved_goal"][2] < self._table[2] - 0.03)
+        success = self._success_ever if k.any_step else at_goal
+        off_table = az < k.off_table_z
         info = {
             # A blow-up voids the whole episode: it never counts as a success.
-            "is_success": float(success and self._blowup is None),
+            "is_success": float(success and not blowup),
             "at_goal": at_goal,
             "distance": dist,
             "off_table": off_table,
-            "blowup": self._blowup is not None,
+            "blowup": blowup,
         }
-        if self._blowup is not None:
+        if blowup:
             info["blowup_reason"] = self._blowup
         # Same value as compute_reward (tested), without its vectorised overhead.
-        reward = -dist if self.config.reward == "dense" else -float(dist >= threshold)
-        terminated = self._blowup is not None or off_table
-        truncated = self._steps >= self.config.task.max_episode_steps
+        reward = -dist if k.dense else -float(dist >= threshold)
+        terminated = blowup or off_table
+        truncated = self._steps >= k.max_steps
         return obs, reward, terminated, truncated, info
 
-    def _check_blowup(self) -> None:
+    def _check_blowup(self, centroid: list[float], obj_vel: list[float]) -> None:
         """Flag NaN/unstable physics (MuJoCo counts it and resets the state), a flung object,
-        or one outside the workspace. Runs every step, so it reads only a few scalars."""
-        if self._blowup is not None:
-            return
-        scene, d = self.scene, self.data
-        assert scene is not None and d is not None
-        v = self._v
-        warnings = int(v.warnings.sum())
-        vx, vy, vz = v.obj_linvel
+        or one outside the workspace, from the object's centroid and velocity just read."""
+        warnings = sum(self._v.warnings.tolist())
+        vx, vy, vz = obj_vel[0], obj_vel[1], obj_vel[2]
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        x, y, z = v.centroid
+        x, y, z = centroid
         lo, hi = self._blowup_lo, self._blowup_hi
         if warnings > self._warnings or not math.isfinite(speed):
             self._blowup = "unstable physics (NaN or huge acceleration; MuJoCo reset the state)"
-        elif speed > self.config.max_object_speed:
+        elif speed > self._step_consts.max_speed:
             self._blowup = f"object flung at {speed:.1f} m/s"
         elif not (lo[0] < x < hi[0] and lo[1] < y < hi[1] and lo[2] < z < hi[2]):
             self._blowup = "object left the workspace"
@@ -479,53 +520,85 @@ class TabletopEnv(gym.Env):
             finger_pos=v.finger_pos.copy(),
             object_centroid=v.centroid.copy(),
             object_quat=v.obj_quat.copy(),
-            box_center=center,
-            box_half_extents=half,
+            box_center=np.array(center),
+            box_half_extents=np.array(half),
             goal=self._goal.copy(),
-            observation=self._observation_vector(center, half) if observation else None,
+            observation=self._observation_vector(center, half)[0] if observation else None,
         )
 
-    def _object_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """World axis-aligned box of the object (exact: from its convex hull vertices)."""
+    def _object_box(self) -> tuple[list[float], list[float]]:
+        """Centre and half extents of the object's world axis-aligned box (exact: from its
+        convex hull vertices)."""
         v = self._v
-        pts = v.obj_rot @ v.hull_T  # 3 x N: reducing along the last axis is fast in NumPy
-        lo, hi = np.minimum.reduce(pts, axis=1), np.maximum.reduce(pts, axis=1)
-        return v.obj_pos + (lo + hi) / 2, (hi - lo) / 2
+        # The hull's world points (3 x N; np.dot is the BLAS product ``@`` calls, the same
+        # bits, into a buffer) and their negatives: one max-reduction gives the box's upper
+        # corner and minus its lower one (negation is exact, so -max(-x) is min(x)).
+        np.dot(v.obj_rot, v.hull_T, v.hull_pts)
+        np.negative(v.hull_pts, v.hull_neg)
+        hi, neg_lo = np.maximum.reduce(v.hull_both, 2, None, v.box_ext).tolist()
+        lo = [-neg_lo[0], -neg_lo[1], -neg_lo[2]]
+        px, py, pz = v.obj_pos.tolist()
+        center = [px + (lo[0] + hi[0]) / 2, py + (lo[1] + hi[1]) / 2, pz + (lo[2] + hi[2]) / 2]
+        return center, [(hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, (hi[2] - lo[2]) / 2]
 
-    def _observation_vector(self, center: np.ndarray, half: np.ndarray) -> np.ndarray:
-        scene, d, v = self.scene, self.data, self._v
-        assert scene is not None and d is not None
-        quat = v.obj_quat
-        mujoco.mj_objectVelocity(scene.model, d, mujoco.mjtObj.mjOBJ_SITE, scene.grip_site, v.grip_vel, 0)
-        vec = np.empty(OBS_DIM, dtype=np.float32)
-        np.concatenate(
+    def _observation_vector(
+        self, center: list[float], half: list[float]
+    ) -> tuple[np.ndarray, list[float], list[float]]:
+        """The flat observation (``OBS_LAYOUT``), with the object's centroid and velocity
+        (linear, angular) read for it. Built as one list of floats and cast once: the
+        float64 values (differences included) rounded to float32, as a float32
+        ``np.concatenate`` of the parts would give."""
+        v = self._v
+        mujoco.mj_objectVelocity(v.model, v.data, _OBJ_SITE, v.grip_site, v.grip_vel, 0)
+        gx, gy, gz = v.grip_pos.tolist()
+        r = v.grip_xmat.tolist()  # row-major 3 x 3: columns 0 and 1 are r[0::3] and r[1::3]
+        centroid = v.centroid.tolist()
+        cx, cy, cz = centroid
+        q = v.obj_quat.tolist()
+        if not q[0] >= 0:
+            q = [-q[0], -q[1], -q[2], -q[3]]
+        obj_vel = v.obj_vel.tolist()
+        gv = v.grip_vel.tolist()
+        vec = np.array(
             [
-                v.grip_pos,
-                v.grip_rot[:, :2].T.ravel(),
-                v.finger_pos,
-                v.centroid,
-                v.centroid - v.grip_pos,
-                center,
-                half,
-                quat if quat[0] >= 0 else -quat,
-                v.obj_linvel,
-                v.obj_angvel,
-                v.grip_vel[3:],
-                v.finger_vel,
+                gx,
+                gy,
+                gz,
+                r[0],
+                r[3],
+                r[6],
+                r[1],
+                r[4],
+                r[7],
+                *v.finger_pos.tolist(),
+                cx,
+                cy,
+                cz,
+                cx - gx,
+                cy - gy,
+                cz - gz,
+                *center,
+                *half,
+                *q,
+                *obj_vel,
+                gv[3],
+                gv[4],
+                gv[5],
+                *v.finger_vel.tolist(),
             ],
-            out=vec,
-            casting="same_kind",
+            dtype=np.float32,
         )
-        return vec
+        return vec, centroid, obj_vel
 
-    def _observation(self) -> dict[str, Any]:
-        v = self._v
+    def _observation(self) -> tuple[dict[str, Any], list[float], list[float]]:
+        """The observation dict, with the object's centroid and velocity read for it."""
+        vec, centroid, obj_vel = self._observation_vector(*self._object_box())
         obs: dict[str, Any] = {
-            "observation": self._observation_vector(*self._object_box()),
-            "achieved_goal": v.centroid.astype(np.float32),
+            "observation": vec,
+            "achieved_goal": self._v.centroid.astype(np.float32),
             "desired_goal": self._goal.astype(np.float32),
         }
-        if self.config.include_views:
+        if self._step_consts.views:
             views = self.render_views()
             obs["views"] = {
                 "rgb": np.stack([view.rgb for view in views]),
@@ -533,7 +606,7 @@ class TabletopEnv(gym.Env):
                 "intrinsics": np.stack([view.K for view in views]).astype(np.float32),
                 "world_T_cam": np.stack([view.world_T_cam for view in views]).astype(np.float32),
             }
-        return obs
+        return obs, centroid, obj_vel
 
     @property
     def renderer(self) -> MultiViewRenderer:
@@ -599,7 +672,7 @@ class TabletopEnv(gym.Env):
     @property
     def commanded_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The grip-site position and gripper rotation the controller currently commands."""
-        return self._target_pos.copy(), self._target_rot.copy()
+        return np.array(self._target_pos), self._target_rot.copy()
 
     @property
     def episode_cameras(self) -> list[Any]:
@@ -613,18 +686,22 @@ class TabletopEnv(gym.Env):
 
 
 class _DataViews:
-    """Live NumPy views into MjData for everything read every step (no per-step lookups)."""
+    """Live NumPy views into MjData for everything read every step (no per-step lookups),
+    and the scratch buffers a step writes into."""
 
     def __init__(self, scene: SceneModel, d: mujoco.MjData):
         ob, ov, fq, fv = scene.object_body, scene.object_qvel, scene.finger_qpos, scene.finger_qvel
+        self.model = scene.model
+        self.data = d
+        self.grip_site = scene.grip_site
         self.grip_pos = d.site_xpos[scene.grip_site]
-        self.grip_rot = d.xmat[scene.gripper_body].reshape(3, 3)
+        self.grip_xmat = d.xmat[scene.gripper_body]
+        self.grip_rot = self.grip_xmat.reshape(3, 3)
         self.centroid = d.xipos[ob]
         self.obj_pos = d.xpos[ob]
         self.obj_rot = d.xmat[ob].reshape(3, 3)
         self.obj_quat = d.xquat[ob]
-        self.obj_linvel = d.qvel[ov : ov + 3]
-        self.obj_angvel = d.qvel[ov + 3 : ov + 6]
+        self.obj_vel = d.qvel[ov : ov + 6]  # linear, angular
         # The two finger joints are adjacent in qpos/qvel; a slice keeps them a live view.
         self.finger_pos = d.qpos[min(fq) : max(fq) + 1]
         self.finger_vel = d.qvel[min(fv) : max(fv) + 1]
@@ -636,7 +713,68 @@ class _DataViews:
         self.ctrl_fingers = d.ctrl[min(fa) : max(fa) + 1]
         assert len(self.ctrl_fingers) == 2, "finger actuators are not adjacent"
         self.hull_T = scene.hull_T
+        self.hull_both = np.empty((2, *scene.hull_T.shape))  # world hull points, negated
+        self.hull_pts, self.hull_neg = self.hull_both
+        self.box_ext = np.empty((2, 3))
         self.grip_vel = np.empty(6)
+
+
+def _gripper_rotation(yaw: float, elevation: float, roll: float) -> np.ndarray:
+    """:func:`geometry.gripper_rotation` bit for bit (tested), at half the cost: the three
+    factors built as one array, multiplied with ``np.dot`` (the BLAS product ``@`` calls)."""
+    cz, sz = math.cos(yaw), math.sin(yaw)
+    cy, sy = math.cos(elevation), math.sin(elevation)
+    cx, sx = math.cos(roll), math.sin(roll)
+    r = np.array(
+        [
+            [[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]],
+            [[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]],
+            [[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]],
+        ]
+    )
+    return np.dot(np.dot(r[0], r[1]), r[2])
+
+
+def _matrix_to_quat(rot: np.ndarray) -> np.ndarray:
+    """:func:`geometry.matrix_to_quat` bit for bit (tested): the same operations on Python
+    floats, and the same ``x.dot(x)`` norm ``np.linalg.norm`` takes."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = rot.tolist()
+    tr = m00 + m11 + m22
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s]
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = [(m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s]
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = [(m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = [(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s]
+    qa = np.array(q)
+    qa /= math.sqrt(qa.dot(qa))
+    return qa if qa[0] >= 0 else -qa
+
+
+@dataclass(frozen=True, slots=True)
+class _StepConsts:
+    """The config values step() reads, as plain Python values."""
+
+    workspace_lo: list[float]
+    workspace_hi: list[float]
+    off_table_z: float
+    max_dpos: float
+    max_drot: float
+    orientation: str
+    block_fingers: bool
+    substeps: int
+    threshold: float
+    any_step: bool
+    dense: bool
+    max_steps: int
+    max_speed: float
+    views: bool
 
 
 def _get_state(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
