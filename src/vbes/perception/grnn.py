@@ -117,6 +117,7 @@ class Encoder3D(nn.Module):
     def __init__(self, in_channels: int, config: GRNNConfig):
         super().__init__()
         c1, c2, c3 = config.channels
+        self.fusion = config.fusion
         self.up_levels = config.up_levels
         self.down = nn.ModuleList([_down(in_channels, c1), _down(c1, c2), _down(c2, c3)])
         self.up = nn.ModuleList([_up(c3, c2), _up(2 * c2, c1)])
@@ -127,7 +128,8 @@ class Encoder3D(nn.Module):
         self.out = Conv3d(last, config.feature_dim, 1)
 
     def forward(self, x: Tensor) -> Tensor:
-        if kernels.current().channels_last:
+        channels_last = kernels.current().channels_last
+        if channels_last:
             x = x.contiguous(memory_format=torch.channels_last_3d)
         skips = [x]
         for layer in self.down:
@@ -135,7 +137,10 @@ class Encoder3D(nn.Module):
         y = skips.pop()
         for layer in self.up:
             y = torch.cat([layer(y), skips.pop()], dim=1)
-        return nnf.normalize(self.out(y), dim=1)
+        y = self.out(y)
+        if channels_last and self.fusion == "features":  # the per-view features' fusion
+            y = y.contiguous()  # and normalisation run faster on the usual layout (not so one grid)
+        return nnf.normalize(y, dim=1)
 
 
 @dataclass
