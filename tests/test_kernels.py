@@ -179,3 +179,19 @@ def test_compare_bench_reports_both_kernels_and_equal_results():
     assert result["loss_diff"] < 1e-4 and result["prob_diff"] < 1e-4 and result["box_diff"] < 1e-5
     text = format_kernels(result)
     assert "training samples/s:" in text and text.count("% ->") == 3
+
+
+def test_unprojecting_the_same_images_again_reuses_the_result_until_they_change():
+    _, depth, K, pose = scene_views(2, seed=6)
+    d, k, p = t(depth)[None], t(K)[None], t(pose)[None]
+    first = tg.unproject_depth(d, k, p)
+    again = tg.unproject_depth(d[0], k[0], p[0])  # a view of the same tensor: reused
+    assert again[0].data_ptr() == first[0].data_ptr() and again[0].shape == (2, depth[0].size, 3)
+    copy = tg.unproject_depth(d.clone(), k, p)  # another tensor: computed
+    assert copy[0].data_ptr() != first[0].data_ptr() and torch.equal(copy[0], first[0])
+    d[0, 0, 0, 0] = 0.0  # in place: the version changes, so does the result
+    changed = tg.unproject_depth(d, k, p)
+    assert not changed[1][0, 0, 0] and first[1][0, 0, 0]
+    with kernels.using(kernels.REFERENCE):
+        ref = tg.unproject_depth(d, k, p)
+    assert torch.equal(ref[0], changed[0]) and torch.equal(ref[1], changed[1])

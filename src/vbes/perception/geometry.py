@@ -87,15 +87,33 @@ def unproject_depth(depth: Tensor, K: Tensor, world_T_cam: Tensor) -> tuple[Tens
     and a mask ``[..., H*W]`` of the pixels with a finite, positive depth.
     """
     h, w = depth.shape[-2:]
+    cached = K.device.type == "cpu" and depth.device.type == "cpu" and kernels.current().camera_cache
+    key = None
+    if cached and depth.is_contiguous() and not depth.requires_grad:
+        # The same tensor's images unprojected again (inference's depth fit after its lift,
+        # on a view of the lift's tensor): the last result, keyed by the tensor it views (held,
+        # so its id cannot be reused), the part of it and its version (an in-place change misses).
+        base = depth if depth._base is None else depth._base
+        raw = torch.cat([K.reshape(-1, 9), world_T_cam.reshape(-1, 16)], dim=1).numpy().tobytes()
+        key = (id(base), depth.storage_offset(), depth.numel(), h, w, depth._version, raw)
+        if _LAST_UNPROJECTION and _LAST_UNPROJECTION[0] == key:
+            points, valid = _LAST_UNPROJECTION[2:]
+            return points.reshape(*depth.shape[:-2], h * w, 3), valid.reshape(*depth.shape[:-2], h * w)
     z = depth.reshape(*depth.shape[:-2], h * w)
     valid = torch.isfinite(z) & (z > 0)
     z = torch.where(valid, z, torch.zeros_like(z))
-    if K.device.type == "cpu" and kernels.current().camera_cache:
+    if cached:
         (rays,) = _per_camera(K, world_T_cam, ("rays", h, w), lambda k, t: (camera_rays(k, h, w),))
     else:
         rays = camera_rays(K, h, w)
-    cam = rays * z[..., None]
-    return transform_points(world_T_cam, cam), valid
+    points = transform_points(world_T_cam, rays * z[..., None])
+    if key is not None:
+        _LAST_UNPROJECTION[:] = [key, base, points, valid]
+    return points, valid
+
+
+#: ``[key, the tensor keyed, points, valid]`` of the last cached unprojection (empty before the first).
+_LAST_UNPROJECTION: list = []
 
 
 def is_rigid(a_T_b: Tensor, tol: float = 1e-4) -> Tensor:

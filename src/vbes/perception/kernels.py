@@ -26,7 +26,8 @@ class Kernels:
     the layout oneDNN's 3D convolutions run fastest in, most of all their backward."""
     camera_cache: bool = True
     """Keep what a lift computes from a camera alone (pixel rays, the pixel and depth of every
-    cell centre) per camera (:class:`vbes.perception.geometry.CameraCache`; CPU tensors only)."""
+    cell centre) per camera (:class:`vbes.perception.geometry.CameraCache`; CPU tensors only),
+    and the last unprojection of a tensor's depth images, for when the same images come again."""
     lean_voxelize: bool = True
     """Cell indices from per-axis float comparisons (not a long tensor checked by ``all``), and
     voxelising by adding every point, those left out into one spare cell, instead of copying
