@@ -195,3 +195,13 @@ def test_unprojecting_the_same_images_again_reuses_the_result_until_they_change(
     with kernels.using(kernels.REFERENCE):
         ref = tg.unproject_depth(d, k, p)
     assert torch.equal(ref[0], changed[0]) and torch.equal(ref[1], changed[1])
+
+
+def test_camera_cache_keeps_one_right_entry_per_key_under_threads():
+    from concurrent.futures import ThreadPoolExecutor
+
+    cache = tg.CameraCache(max_bytes=50 * 400)
+    with ThreadPoolExecutor(8) as pool:
+        got = list(pool.map(lambda i: cache.get((i % 40,), lambda: (torch.full((100,), float(i % 40)),)), range(400)))
+    assert all(float(g[0][0]) == i % 40 for i, g in enumerate(got))  # each key its own entry
+    assert len(cache) == 40 and cache.bytes == 40 * 400

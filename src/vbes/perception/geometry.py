@@ -24,6 +24,7 @@ The ops the selector is built from:
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -96,8 +97,9 @@ def unproject_depth(depth: Tensor, K: Tensor, world_T_cam: Tensor) -> tuple[Tens
         base = depth if depth._base is None else depth._base
         raw = torch.cat([K.reshape(-1, 9), world_T_cam.reshape(-1, 16)], dim=1).numpy().tobytes()
         key = (id(base), depth.storage_offset(), depth.numel(), h, w, depth._version, raw)
-        if _LAST_UNPROJECTION and _LAST_UNPROJECTION[0] == key:
-            points, valid = _LAST_UNPROJECTION[2:]
+        last = _LAST_UNPROJECTION[:]  # one read: another thread may replace it meanwhile
+        if last and last[0] == key:
+            points, valid = last[2:]
             return points.reshape(*depth.shape[:-2], h * w, 3), valid.reshape(*depth.shape[:-2], h * w)
     z = depth.reshape(*depth.shape[:-2], h * w)
     valid = torch.isfinite(z) & (z > 0)
@@ -306,26 +308,32 @@ class CameraCache:
         self.max_bytes = max_bytes
         self.bytes = 0
         self._entries: OrderedDict[tuple, tuple[Tensor, ...]] = OrderedDict()
+        self._lock = threading.Lock()  # threads of one process (e.g. a server's) share it
 
     def __len__(self) -> int:
         return len(self._entries)
 
     def clear(self) -> None:
-        self._entries.clear()
-        self.bytes = 0
+        with self._lock:
+            self._entries.clear()
+            self.bytes = 0
 
     def get(self, key: tuple, build: Callable[[], tuple[Tensor, ...]]) -> tuple[Tensor, ...]:
         """The entry of ``key``, built by ``build()`` where it is not kept."""
-        found = self._entries.get(key)
-        if found is not None:
-            self._entries.move_to_end(key)
-            return found
-        found = self._entries[key] = build()
-        self.bytes += sum(t.numel() * t.element_size() for t in found)
-        while self.bytes > self.max_bytes and len(self._entries) > 1:
-            _, dropped = self._entries.popitem(last=False)
-            self.bytes -= sum(t.numel() * t.element_size() for t in dropped)
-        return found
+        with self._lock:
+            found = self._entries.get(key)
+            if found is not None:
+                self._entries.move_to_end(key)
+                return found
+        built = build()
+        with self._lock:
+            if key not in self._entries:
+                self._entries[key] = built
+                self.bytes += sum(t.numel() * t.element_size() for t in built)
+            while self.bytes > self.max_bytes and len(self._entries) > 1:
+                _, dropped = self._entries.popitem(last=False)
+                self.bytes -= sum(t.numel() * t.element_size() for t in dropped)
+        return built
 
 
 #: The camera geometry of the lifts of this process.
