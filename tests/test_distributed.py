@@ -180,3 +180,18 @@ def test_bf16_autocast_trains_close_to_fp32_and_auto_is_fp32_on_cpu(scenes, tmp_
         assert all(v.dtype != torch.bfloat16 for v in state.values())
     assert np.isfinite(first["bf16"]) and first["bf16"] != first["fp32"]
     assert first["bf16"] == pytest.approx(first["fp32"], rel=0.05)
+
+
+def test_prefetched_batches_train_the_same_weights(scenes, tmp_path):
+    """Drawing each next batch in a background thread (``prefetch``, auto on a GPU) changes
+    when the batches are drawn, never which: the same weights bit for bit."""
+    assert not replace(preset("tiny"), prefetch="auto").prefetches()  # a CPU run draws in line
+    with pytest.raises(ConfigError, match="prefetch: expected auto, on or off, got 'yes'"):
+        replace(preset("tiny"), prefetch="yes").validate()
+    weights = {}
+    for prefetch in ("off", "on"):
+        config = replace(every_draw(3), prefetch=prefetch, swa_from=None)
+        train_selector(config, scenes, tmp_path / prefetch, progress=False)
+        weights[prefetch] = load_checkpoint(tmp_path / prefetch / "checkpoint.pt")["model"]
+    assert weights["on"].keys() == weights["off"].keys()
+    assert all(torch.equal(weights["on"][k], weights["off"][k]) for k in weights["on"])

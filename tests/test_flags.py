@@ -26,8 +26,8 @@ OLD_OPTIONS = [
 ]  # fmt: skip
 
 #: Options added since the flags were derived, each tested where its feature is (tests/test_distributed.py):
-#: the TrainConfig flag --precision and the launcher option --ddp.
-ADDED_FLAGS = ["--precision"]
+#: the TrainConfig flags --precision and --prefetch and the launcher option --ddp.
+ADDED_FLAGS = ["--precision", "--prefetch"]
 ADDED_OPTIONS = ["--ddp", *ADDED_FLAGS]
 
 #: The old parser's TrainConfig flags: option -> add_argument keywords (types and choices as they were).

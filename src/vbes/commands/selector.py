@@ -64,6 +64,7 @@ TRAIN_FLAGS = ConfigFlags(
         "seed",
         "device",
         "precision",
+        "prefetch",
     ],
     presets="vbes.selector.config:PRESETS",
 )

@@ -182,6 +182,10 @@ class TrainConfig:
     """Training's forward pass: bf16 autocast (convolutions and matmuls in bfloat16, losses,
     lifts and the optimizer in float32), fp32 throughout, or auto: bf16 on a GPU, fp32 on a CPU
     (this project's CPUs have no bf16 arithmetic: emulated, it is slower). Validation is fp32."""
+    prefetch: Literal["auto", "on", "off"] = "auto"
+    """Draw and load each step's batch in a background thread while the step before trains:
+    auto on a GPU (the CPU is free meanwhile), off on a CPU (the draw would take the cores the
+    step uses). The batches are the same either way."""
 
     def validate(self) -> None:
         self.model.validate()
@@ -216,11 +220,16 @@ class TrainConfig:
         limit = self.time_limit_min
         require(limit is None or limit > 0, "time_limit_min", "a positive number of minutes", limit)
         require(self.precision in ("auto", "fp32", "bf16"), "precision", "auto, fp32 or bf16", self.precision)
+        require(self.prefetch in ("auto", "on", "off"), "prefetch", "auto, on or off", self.prefetch)
         self.torch_device()
 
     def autocast(self) -> bool:
         """Whether training's forward pass runs under bf16 autocast (see ``precision``)."""
         return self.precision == "bf16" or (self.precision == "auto" and self.torch_device().type == "cuda")
+
+    def prefetches(self) -> bool:
+        """Whether training draws the next batch in the background (see ``prefetch``)."""
+        return self.prefetch == "on" or (self.prefetch == "auto" and self.torch_device().type == "cuda")
 
     def torch_device(self):
         """The device, refused with a one-line error where this machine lacks it."""

@@ -34,12 +34,13 @@ import json
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 import torch
-from torch import nn
+from torch import Tensor, nn
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from vbes import distributed
@@ -75,10 +76,10 @@ RUN_KIND = "selector run"
 
 #: TrainConfig fields a resumed run may change without ``allow_config_change``: the step to
 #: stop at (to extend a run; not under the cosine schedule, whose learning rates follow it),
-#: the time limit, the device and its precision, and how often it logs and checkpoints. Everything else changes
-#: what the steps compute or what validation measures (data split, views, losses, averaging,
-#: validation cadence and scenes, best.pt's figure).
-FREE_ON_RESUME = ("steps", "time_limit_min", "device", "precision", "log_every", "checkpoint_every")
+#: the time limit, the device, its precision and prefetching, and how often it logs and
+#: checkpoints. Everything else changes what the steps compute or what validation measures
+#: (data split, views, losses, averaging, validation cadence and scenes, best.pt's figure).
+FREE_ON_RESUME = ("steps", "time_limit_min", "device", "precision", "prefetch", "log_every", "checkpoint_every")
 
 
 def is_selector_run(path: Path) -> bool:
@@ -255,6 +256,8 @@ class _Run:
             self.net.behavior_prior = behavior_prior(data.train)
         self.average = self._average(resume) if self.lead else None
         self.autocast = config.autocast()
+        self._pending: tuple[int, Future] | None = None  # (step, its draw under way)
+        self._prefetch = ThreadPoolExecutor(1, thread_name_prefix="draw") if config.prefetches() else None
         fused = kernels.current().fused_adam and self.device.type in ("cpu", "cuda")
         self.optimizer = torch.optim.Adam(self.net.trainable(config.mode), lr=config.lr, fused=fused or None)
         if resume is not None:
@@ -328,13 +331,14 @@ class _Run:
         if other_data:
             self.changed["data (collection plans)"] = [have, asked]
 
-    def train_step(self) -> dict[str, float]:
-        """One optimizer step on the batch of this step, drawn by a generator seeded by the step:
-        scenes, mirror flips, turns, views and crop jitter of the whole batch, of which this
-        process loads and computes its rows alone; returns the terms of the whole batch."""
+    def draw(self, step: int) -> tuple[SceneBatch, Tensor | None]:
+        """The batch of ``step`` (on the CPU) and its crop-centre jitter (None without), drawn by
+        a generator seeded by the step alone: scenes, mirror flips, turns, views and jitter of
+        the whole batch, of which this process loads its rows alone. It reads no weights, so
+        it can be drawn while the step before trains (``prefetch``)."""
         config, train = self.config, self.data.train
-        rng = np.random.default_rng([config.seed, self.step])
-        set_epoch(train, self.step * config.batch_size // len(train))
+        rng = np.random.default_rng([config.seed, step])
+        set_epoch(train, step * config.batch_size // len(train))
         index = rng.choice(len(train), config.batch_size, replace=len(train) < config.batch_size, p=self.weights)
         flips = rng.random(len(index)) < 0.5 if self.mirror is not None else np.zeros(len(index), dtype=bool)
         turns = rng.integers(0, 4, size=len(index)) if self.turns is not None else np.zeros(len(index), dtype=int)
@@ -344,11 +348,35 @@ class _Run:
         batch = to_batch(
             collate(scenes), config.input_views, config.target_views, rng, others=config.view_consistency, rows=rows
         )
+        noise = None
+        if config.crop_jitter > 0:
+            noise = torch.as_tensor(rng.normal(0.0, config.crop_jitter, size=(config.batch_size, 3))[first:last])
+        return batch, noise
+
+    def _batch_of_this_step(self) -> tuple[SceneBatch, Tensor | None]:
+        """This step's draw, from the background thread where ``prefetch`` started it, which
+        then starts the next one's."""
+        pending, self._pending = self._pending, None
+        drawn = pending[1].result() if pending is not None and pending[0] == self.step else self.draw(self.step)
+        if self._prefetch is not None and self.step + 1 < self.config.steps:
+            self._pending = (self.step + 1, self._prefetch.submit(self.draw, self.step + 1))
+        return drawn
+
+    def close(self) -> None:
+        """Stop the prefetching thread (a draw under way is finished first)."""
+        if self._prefetch is not None:
+            self._prefetch.shutdown(wait=True, cancel_futures=True)
+            self._prefetch, self._pending = None, None
+
+    def train_step(self) -> dict[str, float]:
+        """One optimizer step on the batch of this step (:meth:`draw`); returns the loss terms
+        of the whole batch."""
+        config = self.config
+        batch, noise = self._batch_of_this_step()
         batch = batch.to(self.device)
         at = None
-        if config.crop_jitter > 0:
-            noise = rng.normal(0.0, config.crop_jitter, size=(config.batch_size, 3))[first:last]
-            at = batch.box_center + torch.as_tensor(noise, dtype=batch.box_center.dtype, device=self.device)
+        if noise is not None:
+            at = batch.box_center + noise.to(dtype=batch.box_center.dtype, device=self.device)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.autocast):
             terms = losses(self.net, self.forward(batch, config.mode, at), batch, config.loss)
         for group in self.optimizer.param_groups:
@@ -461,7 +489,10 @@ def train_selector(
             writer.add_text("config_change", _describe(run.changed, "before", "now"), start)
     desc = f"train selector ({config.preset})"
     bar = tqdm(total=config.steps, initial=start, desc=desc, disable=not progress or not lead)
-    stopped, train_s = _train(run, writer, bar)
+    try:
+        stopped, train_s = _train(run, writer, bar)
+    finally:
+        run.close()
     bar.close()
     if writer is not None:
         writer.close()
