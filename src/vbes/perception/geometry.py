@@ -368,8 +368,7 @@ def _cell_pixels(K: Tensor, world_T_cam: Tensor, grid: VoxelGrid, h: int, w: int
         return row * w + col, z, inside
 
     if K.device.type == "cpu" and kernels.current().camera_cache:
-        index, z, inside = _per_camera(K, world_T_cam, ("cells", grid, h, w), pixels)
-        return index, z, inside
+        return _per_camera(K, world_T_cam, ("cells", grid, h, w), pixels)  # type: ignore[return-value]
     return pixels(K, world_T_cam)
 
 
