@@ -41,3 +41,24 @@ class Rate:
     def as_dict(self) -> dict[str, float | int]:
         lo, hi = self.interval
         return {"rate": self.value, "successes": self.successes, "n": self.n, "ci95_low": lo, "ci95_high": hi}
+
+
+def object_bootstrap(
+    successes: list[int] | tuple[int, ...],
+    counts: list[int] | tuple[int, ...],
+    draws: int = 10000,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """95% percentile interval of a success rate when episodes come in objects: objects are
+    resampled with replacement, each with all of its episodes (``successes[i]`` of
+    ``counts[i]`` for object i), so the interval is as wide as the objects make it, not the
+    episodes (which share an object and are not independent)."""
+    import numpy as np
+
+    s, n = np.asarray(successes, dtype=np.float64), np.asarray(counts, dtype=np.float64)
+    if s.shape != n.shape or s.ndim != 1 or not len(n) or np.any(n <= 0) or np.any(s < 0) or np.any(s > n):
+        raise ValueError("object_bootstrap: expected one success count per object, 0 <= successes <= counts > 0")
+    idx = np.random.default_rng(seed).integers(0, len(n), size=(draws, len(n)))
+    rates = s[idx].sum(1) / n[idx].sum(1)
+    lo, hi = np.quantile(rates, [0.025, 0.975])
+    return (float(lo), float(hi))

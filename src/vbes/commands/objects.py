@@ -190,6 +190,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "the control step at which objects came to rest and the deepest table contact.",
     )
     _add_import(obj_sub)
+    _add_import_pybullet(obj_sub)
     _add_gallery(obj_sub)
 
 
@@ -237,6 +238,45 @@ def _add_import(obj_sub: argparse._SubParsersAction) -> None:
     )
     imp.add_argument("--no-validate", action="store_true", help="skip the settle check")
     imp.set_defaults(func=_cmd_objects_import)
+
+
+def _cmd_objects_import_pybullet(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from vbes.objects.importer import ImportConfig, import_meshes
+    from vbes.objects.real_sets import arrange_pybullet, pybullet_data_dir, real_set_path
+    from vbes.sim.settle import SettleCheck
+
+    data = Path(args.data_dir) if args.data_dir else pybullet_data_dir()
+    out = Path(args.out) if args.out else real_set_path("pybullet")
+    with tempfile.TemporaryDirectory(prefix="vbes-pybullet-") as tmp:
+        missing = arrange_pybullet(Path(tmp), data)
+        for rel in missing:
+            print(f"missing  {rel} (not in {data})")
+        report = import_meshes(Path(tmp), out, ImportConfig(name="pybullet"), SettleCheck(), overwrite=args.overwrite)
+    for e in report.accepted:
+        print(f"imported {e['name']:<28} {e['category']:<10} {e['size_m'] * 100:5.1f} cm  {e['pieces']:>2} pieces")
+    for e in report.rejected:
+        print(f"rejected {e['reason']}")
+    where = report.out if report.written else f"nothing written, {report.out} left as it was"
+    print(f"{len(report.accepted)} imported, {len(report.rejected)} rejected -> {where}")
+    return 0 if report.accepted else 1
+
+
+def _add_import_pybullet(obj_sub: argparse._SubParsersAction) -> None:
+    """``vbes objects import-pybullet``."""
+    imp = obj_sub.add_parser(
+        "import-pybullet",
+        help="import pybullet's bundled meshes as the test-only real-mesh set (catalogue real-pybullet)",
+        description="Arrange the 25 object meshes of pybullet's pybullet_data by category, import them "
+        "as `vbes objects import` does (units, upright, 8-25 cm, decomposition, settle check; the flat "
+        "cloth and plane are rejected) and write the set where the catalogue preset real-pybullet reads "
+        "it. Needs pybullet installed (make's set-up installs it).",
+    )
+    imp.add_argument("--out", default=None, help="imported-set folder (default: $VBES_CACHE_DIR/real-sets/pybullet)")
+    imp.add_argument("--data-dir", default=None, help="a pybullet_data folder (default: the installed pybullet's)")
+    imp.add_argument("--overwrite", action="store_true", help="replace whatever --out holds")
+    imp.set_defaults(func=_cmd_objects_import_pybullet)
 
 
 def _add_gallery(obj_sub: argparse._SubParsersAction) -> None:

@@ -293,7 +293,8 @@ def _cmd_selector_predict(args: argparse.Namespace) -> int:
 VALIDATE_FIGURES = (
     ("auc", "success-prediction ROC-AUC"),
     ("oracle", "oracle (any behavior succeeded)"),
-    ("best_single", "best single behavior"),
+    ("best_single", "best single behavior, in hindsight (the one best on these scenes)"),
+    ("trained_single", "best single behavior, as deployed (the one best on the training data)"),
     ("random", "random behavior"),
     ("selection_over_oracle", "selection / oracle"),
     ("selection_argmax", "selection, plain argmax"),
@@ -336,6 +337,10 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     if n:
         picked = Rate(round(metrics["selection"] * n), n)
         print(f"  selection (stored outcome of the chosen behavior): {picked} on {n} scenes with every behavior tried")
+        if metrics.get("selection_object_interval"):
+            lo, hi = metrics["selection_object_interval"]
+            k = len(metrics["selection_by_object"])
+            print(f"  selection, 95% interval over objects (bootstrap of {k} objects): [{lo:.3f}, {hi:.3f}]")
     for key, label in VALIDATE_FIGURES:
         if metrics.get(key) is not None:
             print(f"  {label}: {_fmt(metrics[key])}")
@@ -345,6 +350,15 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
             f"{c} {round(v['selection'] * v['scenes'])}/{v['scenes']} (oracle {v['oracle']:.2f})" for c, v in by.items()
         ]
         print("  selection by category: " + ", ".join(cells))
+    if args.by_object and metrics.get("selection_by_object"):
+        print(f"  {'object':<34} scenes  selection  oracle  best single (hindsight / deployed)  AUC")
+        for name, v in metrics["selection_by_object"].items():
+            auc = "  -  " if v.get("auc") is None else f"{v['auc']:.3f}"
+            deployed = f"{v['trained_single']:.2f}" if "trained_single" in v else "-"
+            print(
+                f"  {name:<34} {v['scenes']:>6}  {v['selection']:>9.2f}  {v['oracle']:>6.2f}"
+                f"  {v['best_single']:>17.2f} / {deployed:<15}  {auc}"
+            )
     if args.json:
         record = {"checkpoint": str(path), "step": payload.get("step"), "data": args.data, "split": args.split}
         body = {**record, "config": to_dict(config), "metrics": metrics}
@@ -556,6 +570,7 @@ def add_commands(sub: Any) -> Any:
         help="views lifted per scene, and per draw of the view-invariance check (default: the checkpoint's)",
     )
     val.add_argument("--json", default=None, help="also write the figures, checkpoint and config to this file")
+    val.add_argument("--by-object", action="store_true", help="also print a row of figures per object")
     _choice_margin_option(val, "the checkpoint's")
     _threads_option(val)
     val.set_defaults(func=_cmd_selector_validate)

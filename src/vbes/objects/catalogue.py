@@ -36,6 +36,7 @@ from vbes.objects.collision import DecompositionConfig
 from vbes.objects.families import FAMILIES
 from vbes.objects.meshes import MeshError, object_stats, to_object
 from vbes.objects.model import ObjectModel
+from vbes.objects.variety import VarietyConfig, vary
 
 GRASP_CATEGORIES = ("bottle", "bowl", "bus", "can", "car", "plate")
 PUSH_CATEGORIES = (
@@ -85,9 +86,22 @@ class CatalogueConfig:
     scale_range: tuple[float, float] = (0.8, 1.5)
     side_fraction: float = 0.3
     """Share of configurations of tilt-able categories (bus, bottle) placed lying on the side."""
+    extra_categories: tuple[str, ...] = ()
+    """Further families whose instances all join the training split (never held out):
+    broader training shapes that leave the test objects and configurations as they were."""
+    extra_category_objects: int = 0
+    """Instances of ``extra_categories``, spread evenly over them."""
     seed: int = 0
     imported: tuple[str, ...] = ()
     """Folders written by ``vbes objects import``; their objects join the pool by category."""
+    imported_test: tuple[str, ...] = ()
+    """Imported folders whose objects all go to the test split: a test-only set (real meshes
+    that no selector trains or is tuned on)."""
+    variety: VarietyConfig = field(default_factory=VarietyConfig)
+    """In-family variety (vbes.objects.variety) of the procedural training instances."""
+    vary_test: bool = False
+    """Deform the held-out procedural instances too (off: they stay the family's shapes, so a
+    preset with variety keeps its base preset's test objects)."""
     mass: float = 0.2
     """Every object's mass (kg): equal for all objects, as in the authors' code."""
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
@@ -97,6 +111,19 @@ class CatalogueConfig:
         f = field_name
         unknown = [c for c in self.categories if c not in FAMILIES]
         require(not unknown, f"{f}.categories", f"names of families {sorted(FAMILIES)}", unknown)
+        unknown = [c for c in self.extra_categories if c not in FAMILIES]
+        require(not unknown, f"{f}.extra_categories", f"names of families {sorted(FAMILIES)}", unknown)
+        both = sorted(set(self.categories) & set(self.extra_categories))
+        require(not both, f"{f}.extra_categories", "families not already in categories", both)
+        n_extra = self.extra_category_objects
+        require(n_extra >= 0, f"{f}.extra_category_objects", ">= 0", n_extra)
+        require(
+            bool(self.extra_categories) or not n_extra,
+            f"{f}.extra_categories",
+            "a family when extra_category_objects > 0",
+            (),
+        )
+        self.variety.validate(f"{f}.variety")
         require(self.objects >= 0, f"{f}.objects", ">= 0", self.objects)
         require(bool(self.categories) or not self.objects, f"{f}.categories", "a category when objects > 0", ())
         require(0 <= self.test_objects <= self.objects, f"{f}.test_objects", "0..objects", self.test_objects)
@@ -116,6 +143,32 @@ class CatalogueConfig:
 #: the set (grasp-small train, best single 0.633, n = 120) and selection mattered less; such
 #: hanging grasps drop a 1 kg object while grasps across the object hold it (BENCHMARKS.md).
 GRASP_MASS = 1.0
+
+
+#: Families grasp-broad trains on beside the grasp categories: the other paper families and
+#: the household ones, less BROAD_VAL_FAMILIES.
+BROAD_TRAIN_FAMILIES = (
+    "basket",
+    "cap",
+    "earphone",
+    "keyboard",
+    "knife",
+    "mug",
+    "carton",
+    "cup",
+    "flask",
+    "fruit",
+    "jar",
+    "loaf",
+    "spray",
+    "square_bottle",
+    "tub",
+)
+#: Families no grasp-broad selector trains on: grasp-broad-val's stand-in for shapes from
+#: outside the training families.
+BROAD_VAL_FAMILIES = ("bun", "camera", "jug", "tube")
+#: grasp-broad's in-family variety.
+BROAD_VARIETY = VarietyConfig(scale=0.2, taper=0.2, warp=0.02)
 
 
 def _preset(
@@ -140,6 +193,42 @@ PRESETS: dict[str, Callable[[], CatalogueConfig]] = {
     # grasp --scale small` collects this set; what more objects bring: BENCHMARKS.md).
     "grasp-small-plus": lambda: dataclasses.replace(
         PRESETS["grasp-small"](), name="grasp-small-plus", extra_train_objects=72, train_configurations=300
+    ),
+    # grasp-small-plus's scale with broader training shapes (the real-mesh issue): the same 6
+    # test objects and test configurations, 36 extra grasp-category instances, 45 instances of
+    # 15 other families (TRAIN_EXTRA_FAMILIES), all training instances deformed (variety)
+    "grasp-broad": lambda: dataclasses.replace(
+        PRESETS["grasp-small"](),
+        name="grasp-broad",
+        extra_train_objects=36,
+        extra_categories=BROAD_TRAIN_FAMILIES,
+        extra_category_objects=45,
+        train_configurations=300,
+        variety=BROAD_VARIETY,
+    ),
+    # validation for choosing a training mixture: unseen instances (another seed) of every
+    # grasp-broad family and of 4 families grasp-broad never trains on (BROAD_VAL_FAMILIES);
+    # its test split (one object per family) is what `vbes collect --split test` collects
+    "grasp-broad-val": lambda: CatalogueConfig(
+        "grasp-broad-val",
+        GRASP_CATEGORIES + BROAD_TRAIN_FAMILIES + BROAD_VAL_FAMILIES,
+        objects=50,
+        test_objects=25,
+        train_configurations=0,
+        test_configurations=75,
+        seed=11,
+        mass=GRASP_MASS,
+    ),
+    # pybullet's bundled meshes as a test-only set (`vbes objects import-pybullet` writes it)
+    "real-pybullet": lambda: CatalogueConfig(
+        "real-pybullet",
+        (),
+        objects=0,
+        test_objects=0,
+        train_configurations=0,
+        test_configurations=69,
+        imported_test=(str(cache_dir() / "real-sets" / "pybullet"),),
+        mass=GRASP_MASS,
     ),
     "push-tiny": _preset("push-tiny", ("bowl", "can", "mug", "knife"), 8, 4, 8, 4),
     "push-small": _preset("push-small", PUSH_CATEGORIES, 36, 12, 60, 20),
@@ -192,6 +281,8 @@ class ObjectSpec:
     category: str
     index: int = 0
     imported: str | None = None  # npz path for imported objects
+    test_only: bool = False
+    """Always in the test split (objects of ``imported_test``)."""
 
 
 @dataclass
@@ -251,20 +342,29 @@ def _spread(total: int, bins: int) -> list[int]:
 
 
 def procedural_object(
-    category: str, index: int, seed: int = 0, decomposition: DecompositionConfig | None = None, **physics: object
+    category: str,
+    index: int,
+    seed: int = 0,
+    decomposition: DecompositionConfig | None = None,
+    variety: VarietyConfig | None = None,
+    **physics: object,
 ) -> ObjectModel:
-    """Instance ``index`` of a procedural family (deterministic in ``seed``)."""
+    """Instance ``index`` of a procedural family (deterministic in ``seed``), deformed by
+    ``variety`` from its own random stream (so the shape parameters and colour are those of
+    the undeformed instance)."""
     family = FAMILIES[category]
     rng = _instance_rng(seed, category, index)
     mesh, _ = family.generate(rng)
     shade = rng.uniform(0.8, 1.1)
     rgb = np.clip(np.asarray(family.rgba) * shade + rng.uniform(-0.1, 0.1, 3), 0.02, 1.0)
+    if variety is not None and variety.active:
+        mesh = vary(mesh, np.random.default_rng([seed, zlib.crc32(category.encode()), index, 4]), variety)
     return to_object(
         mesh,
         name=f"{category}-s{seed}-{index:03d}",
         category=category,
         rgba=(*(float(c) for c in rgb), 1.0),
-        source=f"family {category} instance {index}",
+        source=f"family {category} instance {index}" + (" (varied)" if variety is not None and variety.active else ""),
         decomposition=decomposition,
         **physics,  # type: ignore[arg-type]
     )
@@ -279,12 +379,19 @@ def object_specs(config: CatalogueConfig, extra: bool = True) -> list[ObjectSpec
     extras = _spread(config.extra_train_objects, bins) if extra else [0] * bins
     for cat, n, k in zip(config.categories, counts, extras, strict=True):
         specs += [ObjectSpec(f"{cat}-s{config.seed}-{i:03d}", cat, i) for i in range(n + k)]
-    for name in config.imported:
-        from vbes.objects.importer import read_manifest
+    if extra:
+        for cat, n in zip(
+            config.extra_categories, _spread(config.extra_category_objects, len(config.extra_categories)), strict=True
+        ):
+            specs += [ObjectSpec(f"{cat}-s{config.seed}-{i:03d}", cat, i) for i in range(n)]
+    for folders, test_only in ((config.imported, False), (config.imported_test, True)):
+        for name in folders:
+            from vbes.objects.importer import read_manifest
 
-        folder = Path(name).expanduser()  # "~/sets/mine" in a catalogue JSON means the home folder
-        for entry in read_manifest(folder):
-            specs.append(ObjectSpec(entry["name"], entry["category"], imported=str(folder / entry["file"])))
+            folder = Path(name).expanduser()  # "~/sets/mine" in a catalogue JSON means the home folder
+            for entry in read_manifest(folder):
+                path = str(folder / entry["file"])
+                specs.append(ObjectSpec(entry["name"], entry["category"], imported=path, test_only=test_only))
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
@@ -298,10 +405,10 @@ def choose_split(config: CatalogueConfig, specs: list[ObjectSpec]) -> dict[str, 
     base = {s.name for s in object_specs(config, extra=False)}
     by_cat: dict[str, list[ObjectSpec]] = {}
     for s in specs:
-        if s.name in base:
+        if s.name in base and not s.test_only:
             by_cat.setdefault(s.category, []).append(s)
     cats = sorted(by_cat)
-    split: dict[str, Split] = {s.name: "train" for s in specs}
+    split: dict[str, Split] = {s.name: "test" if s.test_only else "train" for s in specs}
     wanted = _spread(config.test_objects, len(cats))
     # categories with too few instances pass their share on, so the total is kept when possible
     order = np.random.default_rng([config.seed, 1]).permutation(len(cats))
@@ -377,17 +484,19 @@ def _validate(obj: ObjectModel, validator: Validator) -> str | None:
 
 
 def _build_one(
-    spec: ObjectSpec, config: CatalogueConfig, validator: Validator | None
+    spec: ObjectSpec, config: CatalogueConfig, validator: Validator | None, held_out: bool = False
 ) -> tuple[str, ObjectModel | None, str | None, bool]:
-    """(name, object or None, rejection reason, repaired) for one spec; runs in a worker."""
+    """(name, object or None, rejection reason, repaired) for one spec; runs in a worker.
+    ``held_out``: the spec is a test object (varied only with ``config.vary_test``)."""
     physics = {"mass": config.mass, "friction": tuple(config.friction)}
+    variety = config.variety if config.vary_test or not held_out else None
     try:
         if spec.imported is not None:
             from vbes.objects.importer import load_imported_object
 
             obj = dataclasses.replace(load_imported_object(Path(spec.imported)), **physics)
         else:
-            obj = procedural_object(spec.category, spec.index, config.seed, config.decomposition, **physics)
+            obj = procedural_object(spec.category, spec.index, config.seed, config.decomposition, variety, **physics)
     except MeshError as err:
         return spec.name, None, str(err), False
     if validator is None:
@@ -403,7 +512,7 @@ def _build_one(
             max_pieces=config.decomposition.max_pieces + 16,
             convex_solidity=1.01,
         )
-        obj = procedural_object(spec.category, spec.index, config.seed, finer, **physics)
+        obj = procedural_object(spec.category, spec.index, config.seed, finer, variety, **physics)
         second = _validate(obj, validator)
         if second is None:
             return spec.name, obj, None, True
@@ -427,14 +536,14 @@ def build_catalogue(
     bar = tqdm(total=len(specs), desc=f"objects {config.name}", disable=not progress, unit="obj")
     if workers == 1:
         for s in specs:
-            name, obj, reason, repaired = _build_one(s, config, validator)
+            name, obj, reason, repaired = _build_one(s, config, validator, split[s.name] == "test")
             results[name] = (obj, reason, repaired)
             bar.update()
     else:
         # spawn, not fork: a forked child of a process that already holds GL contexts or torch
         # threads (vbes demo runs one task after another) can hang
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_build_one, s, config, validator) for s in specs]
+            futures = [pool.submit(_build_one, s, config, validator, split[s.name] == "test") for s in specs]
             for fut in futures:
                 name, obj, reason, repaired = fut.result()
                 results[name] = (obj, reason, repaired)

@@ -51,8 +51,9 @@ def selection(
 ) -> dict[str, Any]:
     """On the scenes where every behavior was tried: the stored success of the chosen behavior
     (selection; :func:`choose` with ``prior`` and ``margin``), of the best behavior per scene
-    (oracle), of the single behavior best on these scenes (best single) and of a uniformly
-    random behavior (random, in expectation)."""
+    (oracle), of the single behavior best on these scenes (best single, in hindsight), of the
+    one best on the training data (``prior``'s argmax: the single behavior a user without a
+    selector would deploy) and of a uniformly random behavior (random, in expectation)."""
     full = np.all(np.asarray(mask) > 0.5, axis=1)
     n = int(full.sum())
     if n == 0:
@@ -63,7 +64,7 @@ def selection(
     best = int(per_behavior.argmax())
     oracle = float(y.any(1).mean())
     picked = float(chosen.mean())
-    return {
+    out = {
         "scenes": n,
         "selection": picked,
         "oracle": oracle,
@@ -72,6 +73,11 @@ def selection(
         "random": float(y.mean()),
         "selection_over_oracle": picked / oracle if oracle > 0 else None,
     }
+    if prior is not None:
+        deployed = int(np.argmax(prior))
+        out["trained_single"] = float(per_behavior[deployed])
+        out["trained_single_name"] = behaviors[deployed]
+    return out
 
 
 def best_elsewhere(won: np.ndarray, groups: np.ndarray) -> tuple[int, int]:

@@ -22,6 +22,7 @@ from vbes.selector.batches import SceneBatch, SceneSource, collate, to_batch, vi
 from vbes.selector.config import TrainConfig
 from vbes.selector.metrics import average_precision, choose, roc_auc, selection
 from vbes.selector.model import SelectorNet, losses
+from vbes.stats import object_bootstrap
 
 DETECTION_IOU = 0.25
 
@@ -91,7 +92,7 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
     step = max(config.batch_size, 4)
     sums: dict[str, list[float]] = defaultdict(list)
     probs: dict[str, list[np.ndarray]] = defaultdict(list)
-    labels, masks, same, same_argmax, same_outcome, categories = [], [], [], [], [], []
+    labels, masks, same, same_argmax, same_outcome, categories, objects = [], [], [], [], [], [], []
     prior = net.behavior_prior
 
     def rule(p: np.ndarray) -> np.ndarray:
@@ -131,6 +132,7 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
             labels.append(batch.labels.cpu().numpy())
             masks.append(batch.label_mask.cpu().numpy())
             categories += list(collated.get("category") or ["?"] * len(batch.labels))
+            objects += list(collated.get("object") or ["?"] * len(batch.labels))
     net.train(was_training)
     result: dict[str, Any] = {"scenes": n, **{k: float(np.mean(v)) for k, v in sums.items()}}
     if detections["scores"]:
@@ -147,9 +149,13 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
         result["selection_scenes"] = sel.pop("scenes")
         result.update(sel)
         result["selection_argmax"] = selection(p, y, m, net.behaviors).get("selection")
-        result["selection_by_category"] = _by_category(
-            p, y, m, np.asarray(categories), net.behaviors, prior=prior, margin=config.choice_margin
-        )
+        rule = {"prior": prior, "margin": config.choice_margin}
+        result["selection_by_category"] = _by_group(p, y, m, np.asarray(categories), net.behaviors, **rule)
+        result["selection_by_object"] = _by_group(p, y, m, np.asarray(objects), net.behaviors, **rule)
+        per_object = list(result["selection_by_object"].values())
+        if len(per_object) > 1:
+            wins = [round(v["selection"] * v["scenes"]) for v in per_object]
+            result["selection_object_interval"] = object_bootstrap(wins, [v["scenes"] for v in per_object])
         for source in ("detected", "refined", "depth_box"):
             if not probs[source]:
                 continue
@@ -158,15 +164,18 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
     return result
 
 
-def _by_category(p: np.ndarray, y: np.ndarray, m: np.ndarray, categories: np.ndarray, behaviors: list[str], **rule):
-    """Selection and oracle per object category (where the selector fails), on the scenes
-    with every behavior tried (``rule``: the prior and margin of the choice)."""
+def _by_group(p: np.ndarray, y: np.ndarray, m: np.ndarray, groups: np.ndarray, behaviors: list[str], **rule):
+    """Selection, oracle, hindsight and deployed best single per group (object category or
+    object: where the selector fails), on the scenes with every behavior tried (``rule``: the
+    prior and margin of the choice)."""
     out = {}
-    for c in sorted(set(categories.tolist())):
-        rows = categories == c
+    keys = ("scenes", "selection", "oracle", "best_single", "trained_single")
+    for g in sorted(set(groups.tolist())):
+        rows = groups == g
         sel = selection(p[rows], y[rows], m[rows], behaviors, **rule)
         if sel["scenes"]:
-            out[c] = {"scenes": sel["scenes"], "selection": sel["selection"], "oracle": sel["oracle"]}
+            out[g] = {k: sel[k] for k in keys if k in sel}
+            out[g]["auc"] = roc_auc(p[rows][m[rows] > 0.5], y[rows][m[rows] > 0.5])
     return out
 
 

@@ -25,6 +25,8 @@ import numpy as np
 from vbes import geometry
 from vbes.config import ConfigError, deep_merge, from_dict, require, to_dict
 from vbes.objects.model import ObjectModel, default_objects
+from vbes.sim import appearance
+from vbes.sim.appearance import AppearanceConfig
 from vbes.sim.cameras import Camera, CameraRig, CameraRigConfig
 from vbes.sim.render import MultiViewRenderer, View
 from vbes.sim.scene import FINGER_RANGE, GRIP_OFFSET, SceneConfig, SceneModel, build_scene
@@ -147,6 +149,8 @@ class EnvConfig:
     scene: SceneConfig = field(default_factory=SceneConfig)
     cameras: CameraRigConfig = field(default_factory=CameraRigConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
+    appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
+    """Per-episode colour, pattern and light randomisation of the rendered views (off by default)."""
     include_views: bool = False
     """Put the drawn camera views (RGB, depth, K, world_T_cam) into every observation."""
     reward: Literal["sparse", "dense"] = "sparse"
@@ -196,6 +200,7 @@ class TabletopEnv(gym.Env):
             cfg = from_dict(EnvConfig, merged)
         cfg.scene.validate()
         cfg.control.validate()
+        cfg.appearance.validate()
         require(
             cfg.task.max_episode_steps >= 1,
             "task.max_episode_steps",
@@ -276,7 +281,9 @@ class TabletopEnv(gym.Env):
         if key not in self._models:
             if len(self._models) >= self.config.model_cache_size:
                 self._models.pop(next(iter(self._models)))
-            scene = build_scene(self.config.scene, obj, self.rig)
+            scene = build_scene(
+                self.config.scene, obj, self.rig, patterns=self.config.appearance.pattern_probability > 0
+            )
             self._models[key] = (scene, self._settle_home(scene))
         scene, home = self._models[key]
         if self.scene is not scene:
@@ -367,6 +374,7 @@ class TabletopEnv(gym.Env):
             mid = int(scene.rig_cameras[cam_id])
             m.cam_pos[mid] = cam.world_T_cam[:3, 3]
             m.cam_quat[mid] = geometry.opencv_to_mujoco_quat(cam.world_T_cam)
+        look = appearance.apply(m, scene.look_targets, scene.look, self.config.appearance, rng)
         mujoco.mj_forward(m, d)
         self._steps = 0
         self._success_ever = False
@@ -380,6 +388,8 @@ class TabletopEnv(gym.Env):
             "category": obj.category,
             "views": [i for i, _ in self._episode_views],
         }
+        if look:
+            info["appearance"] = look
         return obs, info
 
     def _sample_goal(self, rng: np.random.Generator) -> np.ndarray:

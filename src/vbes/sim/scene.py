@@ -17,6 +17,7 @@ import numpy as np
 from vbes import geometry
 from vbes.config import require
 from vbes.objects.model import ObjectModel
+from vbes.sim import appearance
 from vbes.sim.cameras import CameraRig
 
 #: Geom/site group never drawn by the rig cameras (goal marker, collision pieces, mocap).
@@ -99,15 +100,21 @@ class SceneModel:
     goal_site: int
     rig_cameras: np.ndarray  # model camera id of each rig camera
     overview_camera: int
+    look: appearance.Look
+    """The look the scene was built with (appearance jitter starts from it every episode)."""
+    look_targets: appearance.Targets
 
     def __post_init__(self) -> None:
         #: Convex hull vertices of the object, 3 x N, for its exact world box every step.
         self.hull_T = np.ascontiguousarray(self.obj.hull_vertices.T)
 
 
-def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig) -> SceneModel:
-    """Compose and compile the scene for one object (already scaled) and one camera rig."""
+def build_scene(config: SceneConfig, obj: ObjectModel, rig: CameraRig, patterns: bool = False) -> SceneModel:
+    """Compose and compile the scene for one object (already scaled) and one camera rig;
+    ``patterns`` also compiles the appearance patterns (vbes.sim.appearance)."""
     spec = _robot_spec(fetch_asset_dir())
+    if patterns:
+        appearance.add_patterns(spec)
     _set_options(spec, config, rig)
     _add_robot(spec, config)
     _add_table(spec, config)
@@ -256,6 +263,25 @@ def _index(model: mujoco.MjModel, config: SceneConfig, obj: ObjectModel, rig: Ca
     obj_body = mid(mujoco.mjtObj.mjOBJ_BODY, "object")
     obj_joint = mid(mujoco.mjtObj.mjOBJ_JOINT, "object")
     fingers = [mid(mujoco.mjtObj.mjOBJ_JOINT, f"robot0:{s}_gripper_finger_joint") for s in ("l", "r")]
+    visual, table, sun = (
+        mid(mujoco.mjtObj.mjOBJ_GEOM, "object_visual"),
+        mid(mujoco.mjtObj.mjOBJ_GEOM, "table"),
+        mid(mujoco.mjtObj.mjOBJ_LIGHT, "sun"),
+    )
+    patterns = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, f"pattern_{n}") for n in appearance.PATTERNS]
+
+    def vec(a: np.ndarray) -> tuple[float, ...]:
+        return tuple(float(x) for x in a)
+
+    look = appearance.Look(
+        object_rgba=vec(model.geom_rgba[visual]),  # type: ignore[arg-type]
+        sun_diffuse=vec(model.light_diffuse[sun]),  # type: ignore[arg-type]
+        sun_dir=vec(model.light_dir[sun]),  # type: ignore[arg-type]
+        headlight_diffuse=vec(model.vis.headlight.diffuse),  # type: ignore[arg-type]
+        headlight_ambient=vec(model.vis.headlight.ambient),  # type: ignore[arg-type]
+        table_rgba=vec(model.geom_rgba[table]),  # type: ignore[arg-type]
+    )
+    targets = appearance.Targets(visual, table, sun, tuple(p for p in patterns if p >= 0))
     return SceneModel(
         model=model,
         config=config,
@@ -263,7 +289,7 @@ def _index(model: mujoco.MjModel, config: SceneConfig, obj: ObjectModel, rig: Ca
         object_body=obj_body,
         object_qpos=int(model.jnt_qposadr[obj_joint]),
         object_qvel=int(model.jnt_dofadr[obj_joint]),
-        object_visual_geom=mid(mujoco.mjtObj.mjOBJ_GEOM, "object_visual"),
+        object_visual_geom=visual,
         object_geoms=np.array([mid(mujoco.mjtObj.mjOBJ_GEOM, f"object_piece{i}") for i in range(len(obj.collision))]),
         mocap=int(model.body_mocapid[mid(mujoco.mjtObj.mjOBJ_BODY, "robot0:mocap")]),
         gripper_body=mid(mujoco.mjtObj.mjOBJ_BODY, "robot0:gripper_link"),
@@ -276,4 +302,6 @@ def _index(model: mujoco.MjModel, config: SceneConfig, obj: ObjectModel, rig: Ca
         goal_site=mid(mujoco.mjtObj.mjOBJ_SITE, "goal"),
         rig_cameras=np.array([mid(mujoco.mjtObj.mjOBJ_CAMERA, c.name) for c in rig.cameras]),
         overview_camera=mid(mujoco.mjtObj.mjOBJ_CAMERA, "overview"),
+        look=look,
+        look_targets=targets,
     )
