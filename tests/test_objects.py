@@ -51,7 +51,7 @@ def test_every_family_makes_watertight_varied_objects_in_the_object_frame(instan
 
 @pytest.mark.parametrize(
     ("category", "cavity"),
-    [("bowl", 0.5), ("mug", 0.6), ("basket", 0.5), ("cap", 0.3)],
+    [("bowl", 0.5), ("mug", 0.6), ("basket", 0.5), ("cap", 0.3), ("cup", 0.6)],
 )
 def test_hollow_categories_are_hollow_in_the_collision_model(instances, category, cavity):
     """A point in the cavity is inside the convex hull but outside the mesh and every piece."""

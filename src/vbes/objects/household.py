@@ -88,7 +88,7 @@ def loaf(rng: np.random.Generator) -> tuple[trimesh.Trimesh, Params]:
     baguette = rng.random() < 0.3
     p = {
         "baguette": float(baguette),
-        "length": u(rng, 0.22, 0.32) if baguette else u(rng, 0.14, 0.26),
+        "length": u(rng, 0.2, 0.26) if baguette else u(rng, 0.14, 0.24),
         "width": u(rng, 0.045, 0.07) if baguette else u(rng, 0.08, 0.13),
         "height": u(rng, 0.035, 0.06) if baguette else u(rng, 0.06, 0.11),
         "vertical": u(rng, 0.4, 0.8),

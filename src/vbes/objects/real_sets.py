@@ -1,8 +1,8 @@
 """Real meshes as test-only object sets: pybullet's bundled meshes, and the way to add others.
 
-pybullet's ``pybullet_data`` folder ships 25 object meshes (toys, blocks, mugs, trays,
-tables, a cloth and a plane) made by other people for other purposes, so they are a check of
-a selector on shapes that none of vbes's families drew. :func:`arrange_pybullet` lays them out
+pybullet's ``pybullet_data`` folder (3.2.7) ships the 25 object meshes listed here (toys,
+blocks, mugs, trays, tables, a cloth and a plane), made by other people for other purposes:
+a check of a selector on shapes that none of vbes's families drew. :func:`arrange_pybullet` lays them out
 as ``DIR/<category>/<file>`` for :func:`vbes.objects.importer.import_meshes`; the flat cloth
 and plane are rejected there (23 import). The catalogue preset ``real-pybullet`` reads the
 imported set from :func:`real_set_path` as ``imported_test``: every object is a test object.
@@ -20,7 +20,7 @@ PYBULLET_MESHES: dict[str, tuple[str, ...]] = {
     "toy": ("bunny.obj", "duck.obj", "teddy2_VHACD_CHs.obj", "lego/lego.obj", "soccerball.obj", "stone.obj"),
     "ball": ("sphere_smooth.obj", "torus/torus_textured.obj"),
     "block": ("cube.obj", "domino/domino.obj", "jenga/jenga.obj", "toys/concave_box.obj", "toys/cube.obj"),
-    "toy_shape": ("toys/cylinder.obj", "toys/prism.obj", "toys/triangle.obj", "racecar/meshes/cone.obj"),
+    "toy_shape": ("toys/cylinder.obj", "toys/prism.obj", "racecar/meshes/cone.obj"),
     "mug": ("objects/mug.obj", "urdf/mug.obj"),
     "tray": ("tray/tray_textured.obj", "tray/tray_textured2.obj", "tray/tray_textured4.obj"),
     "furniture": ("table/table.obj", "table_square/table.obj"),
