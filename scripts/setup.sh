@@ -29,6 +29,9 @@ fi
 # torch exactly 2.13.0: the CPU wheel on disk; any other release pulls a multi-GB CUDA build.
 "$VENV/bin/python" -m pip install -q "torch==2.13.0" 2>&1 | grep -v '^WARNING: Location' || true
 "$VENV/bin/python" -m pip install -q -e ".[test,real]" 2>&1 | grep -v '^WARNING: Location' || true
+# robosuite's six household meshes for the real-mesh test row (`vbes objects import-real robosuite`):
+# only its files are read, never imported, so none of its dependencies (numba, opencv, ...) is needed.
+"$VENV/bin/python" -m pip install -q --no-deps "robosuite>=1.5,<1.6" 2>&1 | grep -v '^WARNING: Location' || true
 # The model zoo's shipped policies: the data package vbes-zoo in ./zoo (no download; editable,
 # so the ~31 MB stay in the repository; vbes never writes there: zoo add goes to the user's zoo).
 # setuptools warns about every editable install whose package maps to a folder; it is this one.

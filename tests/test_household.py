@@ -5,7 +5,6 @@ score a selector per object (deployed best single, object bootstrap)."""
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 import pytest
@@ -25,7 +24,7 @@ from vbes.objects.catalogue import (
 )
 from vbes.objects.families import FAMILIES, HOUSEHOLD_FAMILIES, PAPER_FAMILIES
 from vbes.objects.model import primitive_object
-from vbes.objects.real_sets import PYBULLET_MESHES, arrange_pybullet, pybullet_data_dir
+from vbes.objects.real_sets import REAL_SETS, arrange, package_folder
 from vbes.objects.variety import VarietyConfig, vary
 from vbes.selector.metrics import selection
 from vbes.sim.appearance import PATTERNS, AppearanceConfig, pattern_image
@@ -238,19 +237,25 @@ def test_arrange_pybullet_links_by_category_and_lists_what_is_missing(tmp_path):
     (data / "toys").mkdir(parents=True)
     trimesh.creation.box(extents=(0.05, 0.05, 0.05)).export(data / "cube.obj")
     trimesh.creation.box(extents=(0.05, 0.05, 0.05)).export(data / "toys" / "prism.obj")
-    missing = arrange_pybullet(tmp_path / "out", data)
+    missing = arrange("pybullet", tmp_path / "out", data)
     assert (tmp_path / "out" / "block" / "cube.obj").resolve() == (data / "cube.obj").resolve()
     assert (tmp_path / "out" / "toy_shape" / "toys_prism.obj").is_symlink()
-    assert len(missing) == sum(len(v) for v in PYBULLET_MESHES.values()) - 2 and "bunny.obj" in missing
+    assert len(missing) == sum(len(v) for v in REAL_SETS["pybullet"].meshes.values()) - 2 and "bunny.obj" in missing
+    assert sorted(REAL_SETS["robosuite"].meshes) == ["bottle", "bread", "can", "cereal", "lemon", "milk"]
 
 
-def test_missing_pybullet_is_a_one_line_error(monkeypatch):
-    monkeypatch.setitem(sys.modules, "pybullet_data", None)
-    with pytest.raises(ConfigError, match="pybullet is not installed: pip install"):
-        pybullet_data_dir()
+def test_a_missing_package_or_set_is_a_one_line_error(monkeypatch):
+    import importlib.util
+
+    real_find = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda n, *a: None if n == "robosuite" else real_find(n, *a))
+    with pytest.raises(ConfigError, match=r"real set robosuite: robosuite is not installed: pip install --no-deps"):
+        package_folder("robosuite")
+    with pytest.raises(ConfigError, match="real set 'ycb': expected one of pybullet, robosuite"):
+        package_folder("ycb")
 
 
-def test_import_pybullet_command_writes_a_test_only_set(tmp_path, capsys):
+def test_import_real_command_writes_a_test_only_set(tmp_path, capsys):
     from vbes.cli import main
 
     data = tmp_path / "pybullet_data"
@@ -259,7 +264,7 @@ def test_import_pybullet_command_writes_a_test_only_set(tmp_path, capsys):
     trimesh.creation.cylinder(radius=0.03, height=0.08).export(data / "toys" / "cylinder.obj")
     trimesh.creation.box(extents=(0.2, 0.2, 0.0)).export(data / "plane.obj")
     out = tmp_path / "set"
-    assert main(["objects", "import-pybullet", "--data-dir", str(data), "--out", str(out)]) == 0
+    assert main(["objects", "import-real", "pybullet", "--data-dir", str(data), "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "2 imported, 1 rejected" in text and "flat mesh" in text
     cat = build_catalogue(

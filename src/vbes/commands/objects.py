@@ -190,7 +190,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "the control step at which objects came to rest and the deepest table contact.",
     )
     _add_import(obj_sub)
-    _add_import_pybullet(obj_sub)
+    _add_import_real(obj_sub)
     _add_gallery(obj_sub)
 
 
@@ -240,20 +240,19 @@ def _add_import(obj_sub: argparse._SubParsersAction) -> None:
     imp.set_defaults(func=_cmd_objects_import)
 
 
-def _cmd_objects_import_pybullet(args: argparse.Namespace) -> int:
+def _cmd_objects_import_real(args: argparse.Namespace) -> int:
     import tempfile
 
     from vbes.objects.importer import ImportConfig, import_meshes
-    from vbes.objects.real_sets import arrange_pybullet, pybullet_data_dir, real_set_path
+    from vbes.objects.real_sets import arrange, package_folder, real_set_path
     from vbes.sim.settle import SettleCheck
 
-    data = Path(args.data_dir) if args.data_dir else pybullet_data_dir()
-    out = Path(args.out) if args.out else real_set_path("pybullet")
-    with tempfile.TemporaryDirectory(prefix="vbes-pybullet-") as tmp:
-        missing = arrange_pybullet(Path(tmp), data)
-        for rel in missing:
+    data = Path(args.data_dir) if args.data_dir else package_folder(args.set)
+    out = Path(args.out) if args.out else real_set_path(args.set)
+    with tempfile.TemporaryDirectory(prefix=f"vbes-{args.set}-") as tmp:
+        for rel in arrange(args.set, Path(tmp), data):
             print(f"missing  {rel} (not in {data})")
-        report = import_meshes(Path(tmp), out, ImportConfig(name="pybullet"), SettleCheck(), overwrite=args.overwrite)
+        report = import_meshes(Path(tmp), out, ImportConfig(name=args.set), SettleCheck(), overwrite=args.overwrite)
     for e in report.accepted:
         print(f"imported {e['name']:<28} {e['category']:<10} {e['size_m'] * 100:5.1f} cm  {e['pieces']:>2} pieces")
     for e in report.rejected:
@@ -263,20 +262,24 @@ def _cmd_objects_import_pybullet(args: argparse.Namespace) -> int:
     return 0 if report.accepted else 1
 
 
-def _add_import_pybullet(obj_sub: argparse._SubParsersAction) -> None:
-    """``vbes objects import-pybullet``."""
+def _add_import_real(obj_sub: argparse._SubParsersAction) -> None:
+    """``vbes objects import-real``."""
+    from vbes.objects.real_sets import REAL_SETS
+
     imp = obj_sub.add_parser(
-        "import-pybullet",
-        help="import pybullet's bundled meshes as the test-only real-mesh set (catalogue real-pybullet)",
-        description="Arrange the 25 object meshes of pybullet's pybullet_data by category, import them "
-        "as `vbes objects import` does (units, upright, 8-25 cm, decomposition, settle check; the flat "
-        "cloth and plane are rejected) and write the set where the catalogue preset real-pybullet reads "
-        "it. Needs pybullet installed (make's set-up installs it).",
+        "import-real",
+        help="import the meshes a robot-learning package ships as a test-only real-mesh set",
+        description="Arrange a package's object meshes by category (pybullet: pybullet_data's 25 toys, "
+        "blocks, mugs, trays and tables; robosuite: its bottle, can, cereal box, milk carton, bread and "
+        "lemon), import them as `vbes objects import` does (units, upright, 8-25 cm, decomposition, "
+        "settle check) and write the set where the catalogue preset real-SET reads it. make's set-up "
+        "installs both packages (robosuite without its dependencies: only its files are read).",
     )
-    imp.add_argument("--out", default=None, help="imported-set folder (default: $VBES_CACHE_DIR/real-sets/pybullet)")
-    imp.add_argument("--data-dir", default=None, help="a pybullet_data folder (default: the installed pybullet's)")
+    imp.add_argument("set", choices=sorted(REAL_SETS), help="which package's meshes")
+    imp.add_argument("--out", default=None, help="imported-set folder (default: $VBES_CACHE_DIR/real-sets/SET)")
+    imp.add_argument("--data-dir", default=None, help="the package's mesh folder (default: the installed package's)")
     imp.add_argument("--overwrite", action="store_true", help="replace whatever --out holds")
-    imp.set_defaults(func=_cmd_objects_import_pybullet)
+    imp.set_defaults(func=_cmd_objects_import_real)
 
 
 def _add_gallery(obj_sub: argparse._SubParsersAction) -> None:

@@ -36,6 +36,7 @@ from vbes.objects.collision import DecompositionConfig
 from vbes.objects.families import FAMILIES
 from vbes.objects.meshes import MeshError, object_stats, to_object
 from vbes.objects.model import ObjectModel
+from vbes.objects.real_sets import real_set_path
 from vbes.objects.variety import VarietyConfig, vary
 
 GRASP_CATEGORIES = ("bottle", "bowl", "bus", "can", "car", "plate")
@@ -171,6 +172,19 @@ BROAD_VAL_FAMILIES = ("bun", "camera", "jug", "tube")
 BROAD_VARIETY = VarietyConfig(scale=0.2, taper=0.2, warp=0.02)
 
 
+def _real(name: str, configurations: int) -> CatalogueConfig:
+    return CatalogueConfig(
+        f"real-{name}",
+        (),
+        objects=0,
+        test_objects=0,
+        train_configurations=0,
+        test_configurations=configurations,
+        imported_test=(str(real_set_path(name)),),
+        mass=GRASP_MASS,
+    )
+
+
 def _preset(
     name: str, categories: tuple[str, ...], objects: int, test: int, train_c: int, test_c: int, mass: float = 0.2
 ):
@@ -219,17 +233,10 @@ PRESETS: dict[str, Callable[[], CatalogueConfig]] = {
         seed=11,
         mass=GRASP_MASS,
     ),
-    # pybullet's bundled meshes as a test-only set (`vbes objects import-pybullet` writes it)
-    "real-pybullet": lambda: CatalogueConfig(
-        "real-pybullet",
-        (),
-        objects=0,
-        test_objects=0,
-        train_configurations=0,
-        test_configurations=69,
-        imported_test=(str(cache_dir() / "real-sets" / "pybullet"),),
-        mass=GRASP_MASS,
-    ),
+    # real meshes as test-only sets (`vbes objects import-real pybullet|robosuite` writes them):
+    # pybullet's 23 importable meshes x 3 configurations, robosuite's 6 household objects x 5
+    "real-pybullet": lambda: _real("pybullet", 69),
+    "real-robosuite": lambda: _real("robosuite", 30),
     "push-tiny": _preset("push-tiny", ("bowl", "can", "mug", "knife"), 8, 4, 8, 4),
     "push-small": _preset("push-small", PUSH_CATEGORIES, 36, 12, 60, 20),
     "push-paper": _preset("push-paper", PUSH_CATEGORIES, 100, 25, 615, 200),

@@ -1,55 +1,103 @@
-"""Real meshes as test-only object sets: pybullet's bundled meshes, and the way to add others.
+"""Real meshes as test-only object sets: meshes that ship with robot-learning packages.
 
-pybullet's ``pybullet_data`` folder (3.2.7) ships the 25 object meshes listed here (toys,
-blocks, mugs, trays, tables, a cloth and a plane), made by other people for other purposes:
-a check of a selector on shapes that none of vbes's families drew. :func:`arrange_pybullet` lays them out
-as ``DIR/<category>/<file>`` for :func:`vbes.objects.importer.import_meshes`; the flat cloth
-and plane are rejected there (23 import). The catalogue preset ``real-pybullet`` reads the
-imported set from :func:`real_set_path` as ``imported_test``: every object is a test object.
+Made by other people for other purposes, they check a selector on shapes that none of vbes's
+families drew. Two are known:
+
+* ``pybullet``: the 25 object meshes of pybullet's ``pybullet_data`` (3.2.7): toys, blocks,
+  mugs, trays, tables, a cloth and a plane; the flat cloth and plane are rejected on import
+  (23 import).
+* ``robosuite``: robosuite's six household objects (1.5): bottle, can, cereal box, milk
+  carton, bread, lemon. robosuite is installed without its dependencies (only its files are
+  read, it is never imported).
+
+:func:`arrange` lays a set out as ``DIR/<category>/<file>`` for
+:func:`vbes.objects.importer.import_meshes`; the catalogue presets ``real-pybullet`` and
+``real-robosuite`` read the imported sets from :func:`real_set_path` as ``imported_test``:
+every object is a test object.
 """
 
 from __future__ import annotations
 
+import importlib.util
+from dataclasses import dataclass
 from pathlib import Path
 
 from vbes.config import ConfigError
 from vbes.files import cache_dir
 
-#: Category -> files under pybullet_data (grouped by what they are, not by vbes families).
-PYBULLET_MESHES: dict[str, tuple[str, ...]] = {
-    "toy": ("bunny.obj", "duck.obj", "teddy2_VHACD_CHs.obj", "lego/lego.obj", "soccerball.obj", "stone.obj"),
-    "ball": ("sphere_smooth.obj", "torus/torus_textured.obj"),
-    "block": ("cube.obj", "domino/domino.obj", "jenga/jenga.obj", "toys/concave_box.obj", "toys/cube.obj"),
-    "toy_shape": ("toys/cylinder.obj", "toys/prism.obj", "racecar/meshes/cone.obj"),
-    "mug": ("objects/mug.obj", "urdf/mug.obj"),
-    "tray": ("tray/tray_textured.obj", "tray/tray_textured2.obj", "tray/tray_textured4.obj"),
-    "furniture": ("table/table.obj", "table_square/table.obj"),
-    "flat": ("cloth_z_up.obj", "plane.obj"),
+
+@dataclass(frozen=True)
+class RealSet:
+    """Where a package keeps its meshes, and which of them make the set."""
+
+    package: str
+    """Import name of the package that holds the files (found, never imported)."""
+    folder: str
+    """Folder of the meshes inside the package."""
+    meshes: dict[str, tuple[str, ...]]
+    """Category -> files under ``folder`` (grouped by what they are, not by vbes families)."""
+    install: str
+    """How to install the package (the one-line error says it)."""
+
+
+REAL_SETS: dict[str, RealSet] = {
+    "pybullet": RealSet(
+        "pybullet_data",
+        ".",
+        {
+            "toy": ("bunny.obj", "duck.obj", "teddy2_VHACD_CHs.obj", "lego/lego.obj", "soccerball.obj", "stone.obj"),
+            "ball": ("sphere_smooth.obj", "torus/torus_textured.obj"),
+            "block": ("cube.obj", "domino/domino.obj", "jenga/jenga.obj", "toys/concave_box.obj", "toys/cube.obj"),
+            "toy_shape": ("toys/cylinder.obj", "toys/prism.obj", "racecar/meshes/cone.obj"),
+            "mug": ("objects/mug.obj", "urdf/mug.obj"),
+            "tray": ("tray/tray_textured.obj", "tray/tray_textured2.obj", "tray/tray_textured4.obj"),
+            "furniture": ("table/table.obj", "table_square/table.obj"),
+            "flat": ("cloth_z_up.obj", "plane.obj"),
+        },
+        "pip install 'pybullet>=3.2.6,<3.3'",
+    ),
+    "robosuite": RealSet(
+        "robosuite",
+        "models/assets/objects/meshes",
+        {
+            "bottle": ("bottle.stl",),
+            "can": ("can.stl",),
+            "cereal": ("cereal.stl",),
+            "milk": ("milk.stl",),
+            "bread": ("bread.stl",),
+            "lemon": ("lemon.stl",),
+        },
+        "pip install --no-deps 'robosuite>=1.5,<1.6'",
+    ),
 }
-PYBULLET_PIN = "pybullet>=3.2.6,<3.3"
+
+
+def real_set(name: str) -> RealSet:
+    if name not in REAL_SETS:
+        raise ConfigError(f"real set {name!r}: expected one of {', '.join(REAL_SETS)}")
+    return REAL_SETS[name]
 
 
 def real_set_path(name: str) -> Path:
-    """Where ``vbes objects import-<name>`` writes a real set by default."""
+    """Where ``vbes objects import-real NAME`` writes a real set by default."""
     return cache_dir() / "real-sets" / name
 
 
-def pybullet_data_dir() -> Path:
-    """pybullet's data folder (a one-line ConfigError when pybullet is not installed)."""
-    try:
-        import pybullet_data
-    except ImportError:
-        raise ConfigError(
-            f"pybullet is not installed: pip install '{PYBULLET_PIN}' (its pybullet_data folder holds the meshes)"
-        ) from None
-    return Path(pybullet_data.getDataPath())
+def package_folder(name: str) -> Path:
+    """The mesh folder of a real set's installed package (a one-line ConfigError when the
+    package is missing). The package is located, not imported."""
+    s = real_set(name)
+    spec = importlib.util.find_spec(s.package)
+    if spec is None or not spec.submodule_search_locations:
+        raise ConfigError(f"real set {name}: {s.package} is not installed: {s.install}")
+    return Path(next(iter(spec.submodule_search_locations))) / s.folder
 
 
-def arrange_pybullet(dest: Path, data_dir: Path) -> list[str]:
-    """Link pybullet's meshes into ``dest/<category>/`` (names flattened); returns the files
-    of PYBULLET_MESHES missing from ``data_dir`` (another pybullet release)."""
+def arrange(name: str, dest: Path, data_dir: Path) -> list[str]:
+    """Link a real set's meshes from ``data_dir`` into ``dest/<category>/`` (names
+    flattened); returns the files missing from ``data_dir`` (another release)."""
     missing = []
-    for category, files in PYBULLET_MESHES.items():
+    for category, files in real_set(name).meshes.items():
         (dest / category).mkdir(parents=True, exist_ok=True)
         for rel in files:
             src = data_dir / rel
@@ -58,5 +106,5 @@ def arrange_pybullet(dest: Path, data_dir: Path) -> list[str]:
                 continue
             link = dest / category / rel.replace("/", "_")
             if not link.exists():
-                link.symlink_to(src)
+                link.symlink_to(src.resolve())
     return missing
