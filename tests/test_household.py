@@ -29,7 +29,7 @@ from vbes.objects.variety import VarietyConfig, vary
 from vbes.selector.metrics import selection
 from vbes.sim.appearance import PATTERNS, AppearanceConfig, pattern_image
 from vbes.sim.env import TabletopEnv, grasp_task
-from vbes.stats import object_bootstrap, wilson_interval
+from vbes.stats import object_bootstrap, paired_object_bootstrap, wilson_interval
 
 HOUSEHOLD = [f.name for f in HOUSEHOLD_FAMILIES]
 
@@ -370,3 +370,19 @@ def test_object_bootstrap_is_wider_than_wilson_when_objects_differ():
         object_bootstrap([3, 11], [10, 10])
     with pytest.raises(ValueError, match="object_bootstrap"):
         object_bootstrap([], [])
+
+
+def test_paired_bootstrap_cancels_what_objects_share():
+    # row a beats row b by one scene on every object; objects differ a lot in how easy they are
+    b = [0, 2, 5, 8, 1, 9]
+    a = [x + 1 for x in b]
+    d, lo, hi = paired_object_bootstrap(a, b, [10] * 6)
+    assert d == pytest.approx(0.1) and lo == pytest.approx(0.1) and hi == pytest.approx(0.1)
+    # unpaired, the same rows' intervals overlap widely
+    ia, ib = object_bootstrap(a, [10] * 6), object_bootstrap(b, [10] * 6)
+    assert ia[0] < ib[1]
+    # a difference that is there on one object only: the interval reaches 0
+    d, lo, hi = paired_object_bootstrap([6, 3, 3, 3], [0, 3, 3, 3], [6, 6, 6, 6])
+    assert d == pytest.approx(0.25) and lo == 0.0 and hi > 0.25
+    with pytest.raises(ValueError, match="paired_object_bootstrap"):
+        paired_object_bootstrap([1, 2], [1], [3, 3])

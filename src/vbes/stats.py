@@ -62,3 +62,27 @@ def object_bootstrap(
     rates = s[idx].sum(1) / n[idx].sum(1)
     lo, hi = np.quantile(rates, [0.025, 0.975])
     return (float(lo), float(hi))
+
+
+def paired_object_bootstrap(
+    a: list[int] | tuple[int, ...],
+    b: list[int] | tuple[int, ...],
+    counts: list[int] | tuple[int, ...],
+    draws: int = 10000,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """Difference of two success rates scored on the same objects' episodes (``a[i]`` and
+    ``b[i]`` successes of ``counts[i]`` for object i): the observed difference a - b and its 95%
+    percentile interval from resampling objects, both rows together, so what the objects
+    share (some are easy for every row) cancels."""
+    import numpy as np
+
+    x, y, n = (np.asarray(v, dtype=np.float64) for v in (a, b, counts))
+    if not (x.shape == y.shape == n.shape) or x.ndim != 1 or not len(n) or np.any(n <= 0):
+        raise ValueError("paired_object_bootstrap: expected one count per object in a, b and counts (> 0)")
+    if np.any((x < 0) | (x > n) | (y < 0) | (y > n)):
+        raise ValueError("paired_object_bootstrap: successes must lie in 0..counts")
+    idx = np.random.default_rng(seed).integers(0, len(n), size=(draws, len(n)))
+    diff = (x[idx].sum(1) - y[idx].sum(1)) / n[idx].sum(1)
+    lo, hi = np.quantile(diff, [0.025, 0.975])
+    return (float((x.sum() - y.sum()) / n.sum()), float(lo), float(hi))
