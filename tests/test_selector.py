@@ -570,12 +570,13 @@ def test_roc_auc_and_selection_against_brute_force():
     assert sel["scenes"] == 3 and sel["selection"] == pytest.approx(2 / 3) and sel["oracle"] == 1.0
     assert sel["best_single"] == pytest.approx(2 / 3) and sel["best_single_name"] == "a"
     assert sel["random"] == pytest.approx(4 / 9)
-    from vbes.selector.validate import _by_category
+    from vbes.selector.validate import _by_group
 
-    by = _by_category(probs, labels, mask, np.array(["x", "y", "x", "y"]), ["a", "b", "c"])
+    by = _by_group(probs, labels, mask, np.array(["x", "y", "x", "y"]), ["a", "b", "c"])
+    # AUC over every tried pair of the group's scenes (the incomplete one too): y ranks 2 of 6 pairs
     assert by == {
-        "x": {"scenes": 2, "selection": 1.0, "oracle": 1.0},
-        "y": {"scenes": 1, "selection": 0.0, "oracle": 1.0},
+        "x": {"scenes": 2, "selection": 1.0, "oracle": 1.0, "best_single": 1.0, "auc": 1.0},
+        "y": {"scenes": 1, "selection": 0.0, "oracle": 1.0, "best_single": 1.0, "auc": pytest.approx(1 / 3)},
     }
     # AP: hits ranked 1st and 3rd of 3 detections over 2 objects -> 1/2 * 1 + 1/2 * 2/3
     assert average_precision(np.array([0.9, 0.8, 0.7]), np.array([1, 0, 1]), 2) == pytest.approx(0.5 + 1 / 3)
