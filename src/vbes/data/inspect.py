@@ -94,6 +94,7 @@ def format_info(d: dict[str, Any]) -> str:
     """The ``vbes data info`` text of :func:`info`'s dict."""
     s, t = d["scenes"], d["trials"]
     k = d["behaviors_per_scene"] or "all"
+    w = max([12, *(len(name) for name in d["per_category"])])
     lines = [
         f"store {d['path']} (schema {d['schema_version']}, vbes {d['vbes_version']}, commit {d['git_commit']})",
         f"task {d['task']}, catalogue {d['catalogue']} ({d['split']}), library {d['library']} "
@@ -105,10 +106,10 @@ def format_info(d: dict[str, Any]) -> str:
         f"(images {_mb(d['image_bytes_per_scene'])})",
         f"success {_rate(d['success'])}, oracle {_rate(d['oracle'])}, blow-ups {d['blowups']}",
         "",
-        f"{'category':<12} {'scenes':>6} {'trials':>6}  {'success [95% CI]':<30} oracle (any behavior succeeded)",
+        f"{'category':<{w}} {'scenes':>6} {'trials':>6}  {'success [95% CI]':<30} oracle (any behavior succeeded)",
     ]
     for name, c in d["per_category"].items():
-        lines.append(f"{name:<12} {c['scenes']:>6} {c['trials']:>6}  {_rate(c['success']):<30} {_rate(c['oracle'])}")
+        lines.append(f"{name:<{w}} {c['scenes']:>6} {c['trials']:>6}  {_rate(c['success']):<30} {_rate(c['oracle'])}")
     lines += ["", f"{'behavior':<24} {'scenes':>6} {'trials':>6}  success [95% CI]"]
     for name, b in d["per_behavior"].items():
         lines.append(f"{name:<24} {b['scenes']:>6} {b['trials']:>6}  {_rate(b['success'])}")
