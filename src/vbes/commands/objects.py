@@ -12,7 +12,10 @@ from vbes.files import OVERWRITE_HELP
 #: The kind of output folder ``vbes objects build`` writes (see vbes.files.claim_folder).
 OBJECTS_KIND = "object summaries folder"
 
-_CATALOGUE_HELP = "catalogue presets (grasp-tiny/small/paper, push-tiny/small/paper) or JSON config files"
+_CATALOGUE_HELP = (
+    "catalogue presets (grasp-tiny/small/paper, grasp-small-plus, grasp-broad, grasp-broad-val, real-pybullet, "
+    "real-robosuite, push-tiny/small/paper; vbes.objects.catalogue.PRESETS) or JSON config files"
+)
 _WORKERS_HELP = "parallel build processes (default: all cores)"
 
 
