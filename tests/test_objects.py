@@ -318,7 +318,8 @@ def test_objects_cli_list_and_gallery(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "bowl" in out and "total: 12 objects (6 train / 6 test)" in out
     assert main(["objects", "list", "--families"]) == 0
-    assert len(capsys.readouterr().out.strip().splitlines()) == len(FAMILIES)
+    families = capsys.readouterr().out.strip().splitlines()
+    assert len(families) == len(FAMILIES) and all(line.endswith(".") for line in families)
     png = tmp_path / "g.png"
     assert main(["objects", "gallery", "grasp-tiny", "--out", str(png), "--columns", "2", "--size", "64"]) == 0
     assert "gallery:" in capsys.readouterr().out

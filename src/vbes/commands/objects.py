@@ -39,9 +39,11 @@ def _cmd_objects_list(args: argparse.Namespace) -> int:
     from vbes.objects.report import format_stats
 
     if args.families:
+        width = max(len(n) for n in FAMILIES)
         for name, fam in FAMILIES.items():
-            doc = (fam.generate.__doc__ or "").strip().splitlines()[0]
-            print(f"{name:<10} {'(also lying on its side) ' if fam.tilted else ''}{doc}")
+            paragraph = " ".join((fam.generate.__doc__ or "").strip().split("\n\n")[0].split())
+            doc = paragraph.split(". ")[0].rstrip(".") + "."
+            print(f"{name:<{width}} {'(also lying on its side) ' if fam.tilted else ''}{doc}")
         return 0
     for name in args.catalogues:
         print(format_stats(_catalogue(name, args, progress=False)))
