@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from vbes.commands.guards import claim_file, claim_out, mark_out, visible
 from vbes.files import OVERWRITE_HELP
+
+if TYPE_CHECKING:
+    from vbes.objects.importer import ImportReport
 
 #: The kind of output folder ``vbes objects build`` writes (see vbes.files.claim_folder).
 OBJECTS_KIND = "object summaries folder"
@@ -82,7 +86,7 @@ def _cmd_objects_build(args: argparse.Namespace) -> int:
 
 
 def _cmd_objects_import(args: argparse.Namespace) -> int:
-    from vbes.objects.importer import ImportConfig, import_meshes, units_note
+    from vbes.objects.importer import ImportConfig, import_meshes
     from vbes.sim.settle import SettleCheck
 
     config = ImportConfig(
@@ -96,6 +100,13 @@ def _cmd_objects_import(args: argparse.Namespace) -> int:
     )
     validator = None if args.no_validate else SettleCheck()
     report = import_meshes(Path(args.dir), Path(args.out), config, validator, overwrite=args.overwrite)
+    return _print_import_report(report)
+
+
+def _print_import_report(report: ImportReport) -> int:
+    """Print what an import accepted and rejected; the exit status (1 when nothing was accepted)."""
+    from vbes.objects.importer import units_note
+
     for e in report.accepted:
         print(f"imported {e['name']:<28} {e['category']:<10} {e['size_m'] * 100:5.1f} cm  {e['pieces']:>2} pieces")
         note = units_note(e)
@@ -258,13 +269,7 @@ def _cmd_objects_import_real(args: argparse.Namespace) -> int:
         for rel in arrange(args.set, Path(tmp), data):
             print(f"missing  {rel} (not in {data})")
         report = import_meshes(Path(tmp), out, ImportConfig(name=args.set), SettleCheck(), overwrite=args.overwrite)
-    for e in report.accepted:
-        print(f"imported {e['name']:<28} {e['category']:<10} {e['size_m'] * 100:5.1f} cm  {e['pieces']:>2} pieces")
-    for e in report.rejected:
-        print(f"rejected {e['reason']}")
-    where = report.out if report.written else f"nothing written, {report.out} left as it was"
-    print(f"{len(report.accepted)} imported, {len(report.rejected)} rejected -> {where}")
-    return 0 if report.accepted else 1
+    return _print_import_report(report)
 
 
 def _add_import_real(obj_sub: argparse._SubParsersAction) -> None:

@@ -391,10 +391,10 @@ def object_specs(config: CatalogueConfig, extra: bool = True) -> list[ObjectSpec
             config.extra_categories, _spread(config.extra_category_objects, len(config.extra_categories)), strict=True
         ):
             specs += [ObjectSpec(f"{cat}-s{config.seed}-{i:03d}", cat, i) for i in range(n)]
+    from vbes.objects.importer import read_manifest
+
     for folders, test_only in ((config.imported, False), (config.imported_test, True)):
         for name in folders:
-            from vbes.objects.importer import read_manifest
-
             folder = Path(name).expanduser()  # "~/sets/mine" in a catalogue JSON means the home folder
             for entry in read_manifest(folder):
                 path = str(folder / entry["file"])
