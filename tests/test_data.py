@@ -23,6 +23,7 @@ import pytest
 import torch
 import zarr
 
+from vbes import cli
 from vbes.behaviors.base import LibrarySpec
 from vbes.behaviors.library import library_spec
 from vbes.bench.collect import same_results
@@ -442,16 +443,46 @@ def test_grasp_collection_with_the_default_rig(files, tmp_path):
     assert item["box_center"][2] > 0.4 and np.all(item["box_half_extents"] > 0)
 
 
-def test_selector_validates_on_a_second_store_of_the_same_library_only(tmp_path, files, ref, config):
+def test_selector_validates_on_a_second_store_of_the_same_library_only(tmp_path, files, ref, config, capsys):
     from vbes.selector.batches import open_data
 
     other = tmp_path / "other"
     collect(_config_with(files["push2"]), other, workers=1, progress=False)
-    second = tmp_path / "second"  # the same library, other scenes
-    collect(replace(config, seed=1, max_configurations=1), second, workers=1, progress=False)
+    second = tmp_path / "second"  # the same library, other scenes of the training objects
+    collect(replace(config, seed=1, split="train", max_configurations=1), second, workers=1, progress=False)
     splits = open_data(str(ref), views=2, val_spec=str(second))
-    assert len(splits.train) == 12 and len(splits.val) == len(SceneDataset(second))
+    trains = len(SceneDataset(ref, split="train", views=None))
+    assert 0 < trains < 12 and len(splits.train) == trains  # ref's test scenes are not trained on
+    assert len(splits.val) == len(SceneDataset(second))
     assert splits.behaviors == SceneDataset(ref).behaviors
+    assert splits.use["validation_is"] == "--val-data" and splits.use["validation"][0]["store"] == str(second)
+    # the catalogue's test objects are sealed: refused as validation unless asked for by name
+    sealed = tmp_path / "sealed"
+    collect(replace(config, seed=2, split="test", max_configurations=1), sealed, workers=1, progress=False)
+    (test_object,) = set(SceneDataset(sealed, views=None).objects)
+    message = (
+        rf"^--val-data .*sealed: 1 of its objects are sealed test objects \({test_object}: a test object of push-tiny\)"
+    )
+    with pytest.raises(ConfigError, match=message + ".*--i-know-this-is-the-test-set$"):
+        open_data(str(ref), views=2, val_spec=str(sealed))
+    run = tmp_path / "run"
+    argv = ["train", "selector", "--data", str(ref), "--val-data", str(sealed), "--preset", "tiny", "--out", str(run)]
+    assert cli.main([*argv, "--steps", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("vbes: error: --val-data ") and "sealed test objects" in err and "\n" not in err
+    assert not run.exists()
+    opened = open_data(str(ref), views=2, val_spec=str(sealed), test_set=True)
+    assert (
+        len(opened.val) == len(SceneDataset(sealed)) and "--i-know-this-is-the-test-set" in opened.use["validation_is"]
+    )
+    assert len(opened.train) == 12  # with the flag, every scene of --data trains, as asked
+    # without --val-data: --data's own test scenes are left out, and a share of its objects validates
+    default = open_data(str(ref), views=2, val_fraction=0.5, progress=False)
+    val_objects = {default.val[i]["object"] for i in range(len(default.val))}
+    test_objects = set(SceneDataset(ref, split="test", views=None).objects)
+    assert len(default.train) + len(default.val) == trains and not val_objects & test_objects
+    assert default.use["validation_is"] == "a held-out 0.5 of the training objects (by object)"
+    assert len(open_data(str(ref), views=2, test_set=True).val) == 12 - trains
     with pytest.raises(ConfigError, match=r"--val-data .*: the same collection plan as --data .* training scenes"):
         open_data(str(ref), views=2, val_spec=str(ref))
     with pytest.raises(ConfigError, match=r"--val-data .*other: library 'push-2' \(2 behaviors\) differs"):
@@ -530,3 +561,30 @@ def test_selector_trains_on_several_stores_of_one_library(config, files, tmp_pat
         open_data(f"{a},{other}", views=2)
     with pytest.raises(ConfigError, match=r"^--data .*nowhere: no such scene store"):
         open_data(f"{a},{tmp_path / 'nowhere'}", views=2)
+
+
+def test_sealed_objects_are_the_held_out_and_the_test_only_ones(ref, tmp_path):
+    """sealed_objects reads the split off the catalogue (no meshes built); a test-only imported
+    set is sealed as such; an imported set this machine lacks seals every test scene's object."""
+    from types import SimpleNamespace
+
+    from vbes.config import to_dict
+    from vbes.objects.catalogue import catalogue_config, choose_split, object_specs
+    from vbes.selector.batches import sealed_objects
+
+    tiny = catalogue_config("push-tiny")
+    held = {n for n, s in choose_split(tiny, object_specs(tiny)).items() if s == "test"}
+    store = SimpleNamespace(header=SceneDataset(ref, views=None).header, path=ref)
+    assert sealed_objects(store) == dict.fromkeys(held, "test") and held
+    real = tmp_path / "real"
+    real.mkdir()
+    entry = {"name": "mug-real", "category": "mug", "file": "mug-real.npz"}
+    (real / "manifest.json").write_text(json.dumps({"version": 1, "objects": [entry]}))
+    header = {"catalogue": {**to_dict(tiny), "imported_test": [str(real)]}}
+    assert sealed_objects(SimpleNamespace(header=header, path=ref)) == {
+        **dict.fromkeys(held, "test"),
+        "mug-real": "test-only",
+    }
+    header = {"catalogue": {**to_dict(tiny), "imported_test": [str(tmp_path / "elsewhere")]}}
+    fallback = sealed_objects(SimpleNamespace(header=header, path=ref))
+    assert fallback == dict.fromkeys(set(SceneDataset(ref, split="test", views=None).objects), "test")

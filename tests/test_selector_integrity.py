@@ -62,8 +62,10 @@ def snapshot(folder: Path) -> dict[str, bytes]:
 
 
 def train(data: Path, out: Path, *flags: str) -> int:
+    """Two steps on ``data``, validating on its test scenes (one object per split here: no object
+    to hold out of training, so the sealed test split is opened on purpose)."""
     argv = ["train", "selector", "--data", str(data), "--preset", "tiny", "--out", str(out), "--no-progress"]
-    return main([*argv, "--steps", "2", "--threads", "1", *flags])
+    return main([*argv, "--steps", "2", "--threads", "1", "--i-know-this-is-the-test-set", *flags])
 
 
 def error_line(capsys) -> str:
@@ -252,7 +254,7 @@ def test_a_run_that_lost_its_checkpoint_is_not_restarted_over_its_best(stores, t
     message = f"{run} holds a run without its checkpoint.pt: it cannot resume; pass --overwrite"
     assert message in error_line(capsys)
     config = preset("tiny")
-    data = open_data(str(a), config.views_per_scene, config.val_fraction, config.seed, False)
+    data = open_data(str(a), config.views_per_scene, config.val_fraction, config.seed, False, test_set=True)
     with pytest.raises(ConfigError, match=r"without its checkpoint\.pt: it cannot resume"):
         train_selector(config, data, run, progress=False)
     assert snapshot(run) == before

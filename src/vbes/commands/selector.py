@@ -106,7 +106,9 @@ def _train_selector(args: argparse.Namespace, config: Any, lead: bool) -> int:
     if lead:
         out = _claim_run_folder(args)
     progress = lead and not args.no_progress
-    data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, progress, args.val_data)
+    data = open_data(
+        args.data, config.views_per_scene, config.val_fraction, config.seed, progress, args.val_data, args.test_set
+    )
     init = Path(args.init) if args.init else None
     if args.overwrite and lead:
         clear_out(out)
@@ -243,7 +245,7 @@ def _scene_items(args: argparse.Namespace, count: int, views: int) -> tuple[list
         return [item], None
     if not args.data:
         raise ConfigError("give the scene with --views FILE.npz or --data SPEC")
-    data = open_data(args.data, views, progress=False)
+    data = open_data(args.data, views, progress=False, test_set=True)  # scoring, not tuning: all splits
     source = data.val if args.split == "val" else data.train
     if not 0 <= args.scene < len(source):
         raise ConfigError(f"--scene: expected 0..{len(source) - 1} ({args.split} scenes), got {args.scene}")
@@ -325,7 +327,7 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     _threads(args)
     path = Path(args.checkpoint)
     net, config, payload = load_net(path, choice_margin=args.choice_margin, input_views=args.input_views)
-    data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False)
+    data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False, test_set=True)
     check_library(payload, data.behaviors, data.library, path, data.digest)
     source = {"val": data.val, "train": data.train, "all": Concat([data.train, data.val])}[args.split]
     metrics = validate(net, source, config, args.scenes)
@@ -455,8 +457,17 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
     tr.add_argument(
         "--val-data",
         default=None,
-        help="a second scene store to validate on (e.g. the test split collected with --all-behaviors); "
-        "default: --data's test scenes, else a held-out share of its objects",
+        help="scene stores (comma-separated) to validate on: held-out objects collected with --all-behaviors, "
+        "e.g. a validation catalogue seed; default: a held-out share (val_fraction) of --data's training "
+        "objects. Stores of the training catalogues' test objects, or of test-only (imported_test) objects, "
+        "are refused: the test split is sealed (docs/evaluation.md)",
+    )
+    tr.add_argument(
+        "--i-know-this-is-the-test-set",
+        dest="test_set",
+        action="store_true",
+        help="let --val-data hold sealed test objects, and validate on --data's own test scenes where it "
+        "has them (figures tuned this way are not test figures: docs/evaluation.md)",
     )
     _run_folder_options(tr)
     tr.add_argument("--init", default=None, help="warm-start from this checkpoint (new behaviors get new keys)")
@@ -551,7 +562,9 @@ def add_commands(sub: Any) -> Any:
         description="Validate a checkpoint as training does, on --data's held-out scenes: its test split, or "
         "else the share of training objects the training run held out (same seed). Prints selection success "
         "with its 95% interval against the oracle, best single and random behavior, ROC-AUC, view invariance, "
-        "the detector's IoU and AP@0.25, occupancy IoU and view-prediction L2.",
+        "the detector's IoU and AP@0.25, occupancy IoU and view-prediction L2. It scores any store, test "
+        "stores too; choosing anything by a test store's figures breaks the sealed test split "
+        "(docs/evaluation.md): choose on validation stores.",
     )
     val.add_argument("checkpoint", help="selector checkpoint (best.pt or checkpoint.pt of a run)")
     val.add_argument("--data", required=True, help=DATA_HELP)

@@ -258,12 +258,16 @@ def open_data(
     seed: int = 0,
     progress: bool = True,
     val_spec: str | None = None,
+    test_set: bool = False,
 ) -> DataSplits:
     """Training data named on the command line: ``sim:CATALOGUE[:SCENES]`` renders scenes straight
     from the simulator (synthetic labels; for development and tests), anything else is a scene
     store written by ``vbes collect``, or several of one library separated by commas, read with
-    ``views`` views drawn per item. ``val_spec``: other stores (e.g. the test split collected
-    with every behavior) to validate on."""
+    ``views`` views drawn per item. ``val_spec``: other stores (held-out objects collected with
+    every behavior) to validate on. The test split is sealed (docs/evaluation.md): validation
+    stores holding test objects of the training catalogues, or test-only objects, are refused,
+    and the training stores' own test scenes are left out, unless ``test_set``
+    (``--i-know-this-is-the-test-set``)."""
     if spec.startswith("sim:"):
         if val_spec is not None:
             raise ConfigError("--val-data: validation stores go with scene stores in --data, not sim:")
@@ -288,20 +292,87 @@ def open_data(
                     f"--val-data {v.path}: the same collection plan as --data {same} "
                     "(it would validate on the training scenes); collect the validation scenes apart"
                 )
+        if not test_set:
+            refuse_sealed(train, val)
         count = min(views, *(int(s.header["views"]) for s in train + val))
         plans = {"train": _plans(train), "val": _plans(val)}
-        return _splits(_datasets(train, None, count, seed), _datasets(val, None, count, seed + 1), train[0], plans)
+        train_set = _datasets(train, None if test_set else "train", count, seed)  # test scenes stay sealed
+        splits = _splits(train_set, _datasets(val, None, count, seed + 1), train[0], plans)
+        splits.use = data_use(train, val, "--val-data" + (f" ({TEST_SET_FLAG})" if test_set else ""))
+        return splits
     count = min(views, *(int(s.header["views"]) for s in train))
     plans = {"train": _plans(train), "val": _plans(train)}
-    splits: Any = _splits(
-        _datasets(train, "train", count, seed), _datasets(train, "test", count, seed + 1), train[0], plans
-    )
-    if len(splits.val) == 0:
-        kept, held = split_by_object(splits.train.objects, val_fraction, seed)
-        # a dataset of its own: training's set_epoch must not redraw the validation views
-        held_out = _datasets(train, "train", count, seed + 1)
-        splits.train, splits.val = Subset(splits.train, kept), Subset(held_out, held)
+    train_set = _datasets(train, "train", count, seed)
+    tests = _datasets(train, "test", count, seed + 1)
+    if len(tests) and test_set:
+        splits = _splits(train_set, tests, train[0], plans)
+        splits.use = data_use(train, train, f"the test scenes of --data ({TEST_SET_FLAG})")
+        return splits
+    if len(tests) and progress:
+        print(
+            f"[train] --data holds {len(tests)} test-split scenes: sealed (docs/evaluation.md), left out; "
+            f"validating on a held-out {val_fraction:g} of the training objects ({TEST_SET_FLAG} to use them)"
+        )
+    kept, held = split_by_object(train_set.objects, val_fraction, seed)
+    # a dataset of its own: training's set_epoch must not redraw the validation views
+    held_out = _datasets(train, "train", count, seed + 1)
+    splits = _splits(Subset(train_set, kept), Subset(held_out, held), train[0], plans)
+    splits.use = data_use(train, train, f"a held-out {val_fraction:g} of the training objects (by object)")
     return splits
+
+
+#: The flag that lets a training run validate on test objects (docs/evaluation.md).
+TEST_SET_FLAG = "--i-know-this-is-the-test-set"
+
+
+def sealed_objects(store: Any) -> dict[str, str]:
+    """The objects of ``store``'s catalogue that are sealed for tuning, by name: ``"test"`` (the
+    catalogue's held-out instances) or ``"test-only"`` (its ``imported_test`` sets). Where the
+    catalogue cannot be resolved here (an imported set on another machine), every object of
+    the store's test scenes counts as sealed."""
+    from vbes.config import from_dict
+    from vbes.data import SceneDataset
+    from vbes.objects.catalogue import CatalogueConfig, choose_split, object_specs
+
+    try:
+        config = from_dict(CatalogueConfig, store.header["catalogue"], "catalogue")
+        specs = object_specs(config)
+        split = choose_split(config, specs)
+    except (ConfigError, OSError, KeyError, TypeError, ValueError):
+        return dict.fromkeys(SceneDataset(store.path, split="test", views=None).objects, "test")
+    only = {s.name for s in specs if s.test_only}
+    return {name: "test-only" if name in only else "test" for name, s in split.items() if s == "test"}
+
+
+def refuse_sealed(train: list[Any], val: list[Any]) -> None:
+    """One-line error for a validation store holding test objects of a training store's
+    catalogue, or test-only objects of its own (the sealed test split: docs/evaluation.md)."""
+    from vbes.data import SceneDataset
+
+    held: dict[str, str] = {}
+    for t in train:
+        held.update({n: f"a test object of {t.header['catalogue']['name']}" for n in sealed_objects(t)})
+    for v in val:
+        own = {
+            n: f"test-only in {v.header['catalogue']['name']}" for n, k in sealed_objects(v).items() if k == "test-only"
+        }
+        seen = sorted(set(SceneDataset(v.path, views=None).objects) & (held.keys() | own.keys()))
+        if seen:
+            why = {**held, **own}[seen[0]]
+            raise ConfigError(
+                f"--val-data {v.path}: {len(seen)} of its objects are sealed test objects ({seen[0]}: {why}); "
+                "tune on held-out training objects or a validation catalogue seed (docs/evaluation.md), "
+                f"or pass {TEST_SET_FLAG}"
+            )
+
+
+def data_use(train: list[Any], val: list[Any], how: str) -> dict[str, Any]:
+    """What each store was used for (recorded in summary.json and the reports)."""
+
+    def names(stores: list[Any]) -> list[dict[str, str]]:
+        return [{"store": str(s.path), "catalogue": str(s.header["catalogue"]["name"])} for s in stores]
+
+    return {"train": names(train), "validation": names(val), "validation_is": how}
 
 
 def _stores(spec: str, flag: str, like: Any = None) -> list[Any]:

@@ -41,6 +41,9 @@ class DataSplits:
     plans: dict[str, list[str]] | None = None
     """The collection plan digests of the ``train`` and ``val`` stores (None for scenes from
     the simulator): a resumed run must train on the same data."""
+    use: dict[str, Any] | None = None
+    """Which stores trained and which validated, and what the validation scenes are (held-out
+    training objects, another store, or test scenes let in by the flag): recorded in summary.json."""
 
     def __post_init__(self) -> None:
         if self.digest is None and self.spec is not None:

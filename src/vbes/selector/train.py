@@ -571,4 +571,5 @@ def _summary(run: _Run, start: int, stopped: str, train_s: float) -> dict[str, A
         "best": run.best,
         "last": run.history[-1] if run.history else None,
         "config_changes": run.config_changes,
+        "data_use": data.use,
     }
