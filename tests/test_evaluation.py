@@ -232,8 +232,52 @@ def test_targets_follow_the_issue():
     assert t["unseen_minus_training"]["met"]
     table["vbes"]["unseen"]["rate"] = 0.60
     assert not targets("grasp", table, ["training", "unseen"], "vbes")["unseen_minus_training"]["met"]
-    closer = targets("grasp", {**table, "best-single": row(0.5)}, ["training"], "vbes")
+    closer = targets("grasp", {**table, "best-single": row(0.55)}, ["training"], "vbes")
     assert not closer["vbes_minus_best_single"]["met"] and "unseen_minus_training" not in closer
+    assert closer["vbes_success"] == {"value": 0.72, "target": 0.85, "met": False}
+    # the margin counts only with its paired interval above 0 (issue 40); every selector row's rigs
+    above = {"vbes - best-single": {"training": {"value": 0.27, "ci95_low": 0.01, "ci95_high": 0.5}}}
+    assert targets("grasp", table, ["training"], "vbes", above)["vbes_minus_best_single"]["met"]
+    across = {"vbes - best-single": {"training": {"value": 0.27, "ci95_low": -0.02, "ci95_high": 0.5}}}
+    t = targets("grasp", table, ["training"], "vbes", across)["vbes_minus_best_single"]
+    assert t["interval"] == [-0.02, 0.5] and not t["met"]
+    table["vbes-gt-box"] = {"training": {"rate": 0.8}, "unseen": {"rate": 0.7}}
+    t = targets("push", table, ["training", "unseen"], "vbes", {}, ["vbes", "vbes-gt-box"])
+    assert t["vbes-gt-box_unseen_minus_training"]["value"] == pytest.approx(-0.1)
+    assert not t["vbes-gt-box_unseen_minus_training"]["met"] and t["vbes_minus_best_single"]["target"] == 0.05
+
+
+def test_report_intervals_over_objects_hindsight_row_and_paired_differences(run, tmp_path):
+    """Each cell's objects interval and the differences' paired intervals are the stats module's
+    bootstrap of per-object counts (computed here from the episodes); the hindsight row runs the
+    behavior best on these episodes."""
+    from vbes.evaluation.report import HINDSIGHT, with_hindsight
+    from vbes.stats import object_bootstrap, paired_object_bootstrap
+
+    r = load_rollouts(run)
+    ctx = PolicyContext(r.behaviors, "push", "push-3", training_success={"a": 0.0} | dict.fromkeys(r.behaviors, 0.1))
+    policies = {k: make_policy(k, ctx) for k in ("random", "best-single", "oracle")}
+    policies["test-last"] = make_policy("test-last", ctx)
+    scores = with_hindsight(r, score(r, policies, progress=False))
+    success = np.stack([ep.success for ep in r.episodes])
+    best = int(np.argmax(success.mean(0)))
+    assert scores.policies == ["random", "best-single", HINDSIGHT, "oracle", "test-last"]
+    assert scores.success[HINDSIGHT, "unseen"].tolist() == success[:, best].tolist()
+    assert r.behaviors[best] in scores.labels[HINDSIGHT]
+    summary = write_report(tmp_path / "rep", r, scores, np.zeros(3), samples=0, selector_key="test-last")
+    names = sorted({e.object for e in r.episodes})
+    counts = [sum(e.object == o for e in r.episodes) for o in names]
+    wins = [sum(int(e.success[2]) for e in r.episodes if e.object == o) for o in names]
+    cell = summary["table"]["test-last"]["training"]
+    assert cell["objects"] == len(names)
+    assert (cell["objects_ci95_low"], cell["objects_ci95_high"]) == object_bootstrap(wins, counts)
+    oracle = [sum(int(e.success.any()) for e in r.episodes if e.object == o) for o in names]
+    d = summary["differences"]["test-last - oracle"]["training"]
+    assert (d["value"], d["ci95_low"], d["ci95_high"]) == paired_object_bootstrap(wins, oracle, counts)
+    assert d["value"] <= 0 and "test-last@unseen - test-last@training" in summary["differences"]
+    md = (tmp_path / "rep" / "table.md").read_text()
+    assert "Always the last behavior minus Oracle" in md and "bootstrap interval over objects" in md
+    assert "Best single behavior in hindsight" in md
 
 
 def test_selector_policy_scores_views_and_reports_box_quality(run, tmp_path):
@@ -461,3 +505,19 @@ def test_baseline_digests_change_with_the_weights(tmp_path):
     assert baseline_digests(config, "push") != first
     policy.unlink()
     assert baseline_digests(config, "push") == {"abstract-3d-image": "missing"}
+
+
+def test_reports_record_which_data_did_what(config, tmp_path):
+    from vbes.evaluation.run import data_use
+
+    run = tmp_path / "selector"
+    run.mkdir()
+    use = {
+        "train": [{"store": "s", "catalogue": "push-tiny"}],
+        "validation_is": "a held-out 0.1 of the training objects",
+    }
+    (run / "summary.json").write_text(json.dumps({"data_use": use}))
+    out = data_use(config, run / "best.pt", "train-store")
+    assert out["selector"] == use and out["best_single_chosen_on"] == "train-store"
+    assert out["scored"].startswith(f"catalogue {config.catalogue}, split {config.split}: scored once")
+    assert data_use(config, None, None) == {**out, "best_single_chosen_on": None, "selector": None}

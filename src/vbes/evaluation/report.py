@@ -1,7 +1,9 @@
 """The evaluation report: one folder per run.
 
 ``table.md`` (the layout of the paper's Table 1: success on unseen objects per method, with
-the episode count and a 95% Wilson interval per cell; one column per camera rig),
+the episode count, a 95% Wilson interval over episodes and a 95% bootstrap interval over
+objects per cell (an object's episodes are not independent); one column per camera rig; the
+selector's paired differences from every other row, and the targets read off them),
 ``episodes.csv`` / ``episodes.json`` (every episode: where, what each behavior did, what each
 policy chose), ``summary.json``, ``bars.png`` (success with intervals), ``categories.png``
 (per category), ``confusion.png`` (the selector's behavior vs the episode's best one),
@@ -23,14 +25,88 @@ import numpy as np
 from vbes.evaluation.online import Rollouts
 from vbes.evaluation.policies import Scores
 from vbes.files import atomic_write_bytes
-from vbes.stats import Rate
+from vbes.stats import Rate, object_bootstrap, paired_object_bootstrap
 
-#: Margins over the best single behavior the issue asks of V-BEs, per task.
-MARGIN = {"grasp": 0.25, "push": 0.03}
+#: Margins over the best single behavior (chosen on the training data) the issue on Table 1 at
+#: the paper's object scale asks of V-BEs, per task, with the paired interval above 0.
+MARGIN = {"grasp": 0.20, "push": 0.05}
+#: Success the same issue asks of V-BEs (push: the paper's figure).
+SUCCESS = {"grasp": 0.85, "push": 0.88}
+#: The hindsight row's key: the behavior best on the scored episodes themselves.
+HINDSIGHT = "best-single-hindsight"
 
 
 def rate(success: np.ndarray) -> Rate:
     return Rate(int(np.sum(success)), len(success))
+
+
+def object_index(rollouts: Rollouts) -> np.ndarray:
+    """Per episode, the index of its object (sorted names): the resampling unit of the intervals."""
+    names = sorted({e.object for e in rollouts.episodes})
+    return np.asarray([names.index(e.object) for e in rollouts.episodes], dtype=np.int64)
+
+
+def _per_object(values: np.ndarray, objects: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Successes and episodes per object (objects without episodes dropped)."""
+    n = np.bincount(objects)
+    s = np.bincount(objects, weights=np.asarray(values, dtype=np.float64), minlength=len(n))
+    return s[n > 0], n[n > 0]
+
+
+def rate_cell(success: np.ndarray, objects: np.ndarray) -> dict[str, Any]:
+    """A cell: the rate with its Wilson interval over episodes and the bootstrap over objects."""
+    out: dict[str, Any] = rate(success).as_dict()
+    if len(success):
+        s, n = _per_object(success, objects)
+        out["objects"] = len(n)
+        out["objects_ci95_low"], out["objects_ci95_high"] = object_bootstrap(s.astype(int), n)
+    return out
+
+
+def paired(a: np.ndarray, b: np.ndarray, objects: np.ndarray) -> dict[str, float]:
+    """a - b over the same episodes, with its 95% paired bootstrap interval over objects."""
+    sa, n = _per_object(a, objects)
+    sb, _ = _per_object(b, objects)
+    value, lo, hi = paired_object_bootstrap(sa.astype(int), sb.astype(int), n)
+    return {"value": value, "ci95_low": lo, "ci95_high": hi}
+
+
+def with_hindsight(rollouts: Rollouts, scores: Scores) -> Scores:
+    """``scores`` with the in-hindsight best single behavior (the one best on these episodes,
+    which no deployed system could know) after the best single chosen on the training data."""
+    if HINDSIGHT in scores.policies or not rollouts.episodes:
+        return scores
+    success = np.stack([ep.success for ep in rollouts.episodes])
+    best = int(np.argmax(success.mean(0)))
+    policies = list(scores.policies)
+    after = policies.index("best-single") + 1 if "best-single" in policies else min(1, len(policies))
+    policies.insert(after, HINDSIGHT)
+    name = rollouts.behaviors[best]
+    labels = {**scores.labels, HINDSIGHT: f"Best single behavior in hindsight ({name}, best on these episodes)"}
+    choice, won = dict(scores.choice), dict(scores.success)
+    for rig in scores.rigs:
+        choice[HINDSIGHT, rig] = np.full(len(success), best, np.int64)
+        won[HINDSIGHT, rig] = success[:, best].astype(np.int64)
+    return Scores(policies, labels, scores.rigs, choice, won, scores.extras)
+
+
+def differences(rollouts: Rollouts, scores: Scores, key: str) -> dict[str, Any]:
+    """Paired differences: ``key`` minus every other row, per rig (``"vbes - best-single"``),
+    and every selector row's other rigs minus its first (``"vbes@unseen - vbes@training"``)."""
+    if key not in scores.policies:
+        return {}
+    objects = object_index(rollouts)
+    first = scores.rigs[0]
+    out: dict[str, Any] = {}
+    for other in scores.policies:
+        if other != key:
+            out[f"{key} - {other}"] = {
+                rig: paired(scores.success[key, rig], scores.success[other, rig], objects) for rig in scores.rigs
+            }
+    for sel in [key, *(k for k in scores.extras if k != key and k in scores.policies)]:
+        for rig in scores.rigs[1:]:
+            out[f"{sel}@{rig} - {sel}@{first}"] = paired(scores.success[sel, rig], scores.success[sel, first], objects)
+    return out
 
 
 def best_behavior(rollouts: Rollouts, prior: np.ndarray) -> list[str]:
@@ -48,14 +124,17 @@ def summarise(rollouts: Rollouts, scores: Scores, selector_key: str = "vbes") ->
     categories = sorted({e.category for e in eps})
     table: dict[str, dict[str, Any]] = {}
     per_category: dict[str, dict[str, dict[str, Any]]] = {}
+    objects = object_index(rollouts)
     for key in scores.policies:
         table[key] = {"label": scores.labels[key]}
         for rig in scores.rigs:
-            table[key][rig] = rate(scores.success[key, rig]).as_dict()
+            table[key][rig] = rate_cell(scores.success[key, rig], objects)
         per_category[key] = {}
         for c in categories:
             mask = np.asarray([e.category == c for e in eps])
-            per_category[key][c] = {rig: rate(scores.success[key, rig][mask]).as_dict() for rig in scores.rigs}
+            per_category[key][c] = {
+                rig: rate_cell(scores.success[key, rig][mask], objects[mask]) for rig in scores.rigs
+            }
     out: dict[str, Any] = {
         "task": rollouts.task,
         "library": rollouts.header["library"]["name"],
@@ -70,32 +149,76 @@ def summarise(rollouts: Rollouts, scores: Scores, selector_key: str = "vbes") ->
         "per_category": per_category,
         "extras": scores.extras,
     }
-    out["targets"] = targets(rollouts.task, table, scores.rigs, selector_key)
+    out["differences"] = differences(rollouts, scores, selector_key)
+    selectors = [k for k in scores.extras if k in scores.policies]
+    out["targets"] = targets(rollouts.task, table, scores.rigs, selector_key, out["differences"], selectors)
     return out
 
 
-def targets(task: str, table: dict[str, Any], rigs: list[str], key: str) -> dict[str, Any]:
-    """V-BEs >= 0.90 x oracle, V-BEs - best single >= the task's margin (first rig), and each
+def targets(
+    task: str,
+    table: dict[str, Any],
+    rigs: list[str],
+    key: str,
+    diffs: dict[str, Any] | None = None,
+    selectors: list[str] | None = None,
+) -> dict[str, Any]:
+    """On the first rig: V-BEs >= the task's success (SUCCESS) and >= 0.90 x oracle, V-BEs - best
+    single (chosen on the training data) >= the task's margin with its paired interval above 0
+    where ``diffs`` (:func:`differences`) has it; for ``key`` and every other selector row, each
     other rig within 0.05 of the first."""
     if key not in table or "oracle" not in table:
         return {}
+    diffs = diffs or {}
     first = rigs[0]
     v = table[key][first]["rate"]
     out: dict[str, Any] = {}
+    if task in SUCCESS:
+        out["vbes_success"] = {"value": v, "target": SUCCESS[task]}
     oracle = table["oracle"][first]["rate"]
     out["vbes_over_oracle"] = {"value": v / oracle if oracle else None, "target": 0.90}
     if "best-single" in table:
-        margin = MARGIN.get(task, 0.0)
-        out["vbes_minus_best_single"] = {"value": v - table["best-single"][first]["rate"], "target": margin}
-    for rig in rigs[1:]:
-        out[f"{rig}_minus_{first}"] = {"value": table[key][rig]["rate"] - v, "target": -0.05}
-    for t in out.values():
+        out["vbes_minus_best_single"] = {
+            "value": v - table["best-single"][first]["rate"],
+            "target": MARGIN.get(task, 0.0),
+        }
+        pair = diffs.get(f"{key} - best-single", {}).get(first)
+        if pair is not None:
+            out["vbes_minus_best_single"]["interval"] = [pair["ci95_low"], pair["ci95_high"]]
+    for sel in [key, *(s for s in selectors or [] if s != key and s in table)]:
+        for rig in rigs[1:]:
+            name = f"{rig}_minus_{first}" if sel == key else f"{sel}_{rig}_minus_{first}"
+            out[name] = {"value": table[sel][rig]["rate"] - table[sel][first]["rate"], "target": -0.05}
+            pair = diffs.get(f"{sel}@{rig} - {sel}@{first}")
+            if pair is not None:
+                out[name]["interval"] = [pair["ci95_low"], pair["ci95_high"]]
+    for name, t in out.items():
         t["met"] = t["value"] is not None and t["value"] >= t["target"] - 1e-12
+        if name == "vbes_minus_best_single" and "interval" in t:
+            t["met"] = t["met"] and t["interval"][0] > 0  # the margin, and the paired interval above 0
     return out
 
 
 def cell(r: dict[str, Any]) -> str:
-    return f"{r['rate']:.3f} [{r['ci95_low']:.3f}, {r['ci95_high']:.3f}] (n={r['n']})"
+    """``rate [Wilson] [objects] (n=episodes)``; the objects' interval where the cell has one."""
+    objects = f" [{r['objects_ci95_low']:.3f}, {r['objects_ci95_high']:.3f}]" if "objects_ci95_low" in r else ""
+    return f"{r['rate']:.3f} [{r['ci95_low']:.3f}, {r['ci95_high']:.3f}]{objects} (n={r['n']})"
+
+
+def difference_cell(d: dict[str, float]) -> str:
+    return f"{d['value']:+.3f} [{d['ci95_low']:+.3f}, {d['ci95_high']:+.3f}]"
+
+
+def _target_cells(name: str, t: dict[str, Any]) -> tuple[str, str]:
+    """Measured (with its paired interval) and wanted, as the tables print them."""
+    signed = "minus" in name
+    value = "-" if t["value"] is None else f"{t['value']:+.3f}" if signed else f"{t['value']:.3f}"
+    if "interval" in t:
+        value += f" [{t['interval'][0]:+.3f}, {t['interval'][1]:+.3f}]"
+    want = f">= {t['target']:+.2f}" if signed else f">= {t['target']:.2f}"
+    if name == "vbes_minus_best_single" and "interval" in t:
+        want += ", interval above 0"
+    return value, want
 
 
 def table_md(summary: dict[str, Any]) -> str:
@@ -105,18 +228,27 @@ def table_md(summary: dict[str, Any]) -> str:
         f"{summary['objects']} objects, {summary['configurations']} configurations, {summary['episodes']} episodes, "
         f"seed {summary['seed']})",
         "",
-        "Success rate [95% Wilson interval] (episodes); one column per camera rig.",
+        "Success rate [95% Wilson interval over episodes] [95% bootstrap interval over objects: objects "
+        "resampled, each with all its episodes] (episodes); one column per camera rig.",
         "",
         "| Method | " + " | ".join(f"{r} rig" for r in rigs) + " |",
         "|---|" + "---|" * len(rigs),
     ]
     for row in summary["table"].values():
         lines.append(f"| {row['label']} | " + " | ".join(cell(row[r]) for r in rigs) + " |")
+    diffs = summary.get("differences") or {}
+    rows = [(name, d) for name, d in diffs.items() if "@" not in name]
+    if rows:
+        labels = {k: v["label"] for k, v in summary["table"].items()}
+        lines += ["", "Paired differences on the same episodes [95% bootstrap over objects, both rows together]:", ""]
+        lines += ["| Difference | " + " | ".join(f"{r} rig" for r in rigs) + " |", "|---|" + "---|" * len(rigs)]
+        for name, d in rows:
+            a, b = name.split(" - ")
+            lines.append(f"| {labels[a]} minus {labels[b]} | " + " | ".join(difference_cell(d[r]) for r in rigs) + " |")
     if summary.get("targets"):
         lines += ["", "| Target | Measured | Wanted | Met |", "|---|---|---|---|"]
         for name, t in summary["targets"].items():
-            value = "-" if t["value"] is None else f"{t['value']:+.3f}" if "minus" in name else f"{t['value']:.3f}"
-            want = f">= {t['target']:+.2f}" if "minus" in name else f">= {t['target']:.2f}"
+            value, want = _target_cells(name, t)
             lines.append(f"| {name.replace('_', ' ')} | {value} | {want} | {'yes' if t['met'] else 'no'} |")
     lines += ["", "## Per category (first rig)", ""]
     keys = list(summary["table"])
@@ -296,10 +428,10 @@ def _html(summary: dict[str, Any], samples: list[dict[str, Any]], files: dict[st
     )
     target_rows = ""
     for k, t in summary.get("targets", {}).items():
-        value = "-" if t["value"] is None else f"{t['value']:.3f}"
+        value, want = _target_cells(k, t)
         verdict = "<td class=ok>met</td>" if t["met"] else "<td class=miss>missed</td>"
         name = esc(k.replace("_", " "))
-        target_rows += f"<tr><td>{name}</td><td>{value}</td><td>{t['target']:.2f}</td>{verdict}</tr>"
+        target_rows += f"<tr><td>{name}</td><td>{esc(value)}</td><td>{esc(want)}</td>{verdict}</tr>"
     sample_html = "".join(
         f"<figure><img src='{esc(s['file'])}' width=320><figcaption>{esc(s['caption'])}</figcaption></figure>"
         for s in samples
@@ -318,9 +450,11 @@ figure {{ display: inline-block; margin: 6px; }} figcaption {{ font-size: 12px; 
 </style></head><body>
 <h1>{esc(title)}</h1>
 <p>{summary["objects"]} unseen objects, {summary["configurations"]} configurations, {summary["episodes"]} episodes
-(seed {summary["seed"]}); library {esc(summary["library"])}. Success rate [95% Wilson interval] (episodes).</p>
+(seed {summary["seed"]}); library {esc(summary["library"])}. Success rate [95% Wilson interval over episodes]
+[95% bootstrap interval over objects] (episodes).</p>
 <table><tr><th>Method</th>{head}</tr>{body}</table>
-<h2>Targets</h2><table><tr><th>target</th><th>measured</th><th>wanted (at least)</th><th></th></tr>{target_rows}</table>
+<h2>Targets</h2><table><tr><th>target</th><th>measured [paired interval]</th><th>wanted</th><th></th></tr>
+{target_rows}</table>
 <h2>Success with intervals</h2><img src="bars.png">
 <h2>Per category</h2><img src="categories.png">
 <h2>Selected vs best behavior</h2><img src="confusion.png">
@@ -343,6 +477,7 @@ def write_report(
     from vbes.evaluation.online import Replayer
 
     out = Path(out)
+    scores = with_hindsight(rollouts, scores)
     summary = summarise(rollouts, scores, selector_key)
     summary["run"] = run_info or {}
     rows = episode_rows(rollouts, scores)

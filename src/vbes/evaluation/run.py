@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from pathlib import Path
@@ -80,6 +81,22 @@ def evaluate(
         "backend": backend,
         "workers": workers,
         "rollout_seconds": round(rollout_s, 1),
+        "data_use": data_use(config, selector, train_data),
     }
     summary = write_report(out, rollouts, scores, prior, samples, run_info=run_info)
     return summary
+
+
+def data_use(
+    config: EvalConfig, selector: str | os.PathLike | None, train_data: str | os.PathLike | None
+) -> dict[str, Any]:
+    """Which data did what in this report (docs/evaluation.md, the sealed test split): the
+    scored split, the store the deployed best single was chosen on, and the selector run's own
+    record of its training and validation stores (its summary.json, where it sits beside it)."""
+    summary = Path(selector).parent / "summary.json" if selector is not None else None
+    trained = json.loads(summary.read_text()).get("data_use") if summary is not None and summary.is_file() else None
+    return {
+        "scored": f"catalogue {config.catalogue}, split {config.split}: scored once, chooses nothing",
+        "best_single_chosen_on": str(train_data) if train_data else None,
+        "selector": trained,
+    }
