@@ -521,3 +521,24 @@ def test_reports_record_which_data_did_what(config, tmp_path):
     assert out["selector"] == use and out["best_single_chosen_on"] == "train-store"
     assert out["scored"].startswith(f"catalogue {config.catalogue}, split {config.split}: scored once")
     assert data_use(config, None, None) == {**out, "best_single_chosen_on": None, "selector": None}
+
+
+def test_the_paper_objects_scale_is_small_on_the_paper_catalogues():
+    """Both tasks: the paper's catalogues (their train / test object counts and 200 test
+    configurations, one episode each, read off the split without building meshes), every
+    behavior on every training scene, and otherwise the small scale's selector and budgets."""
+    from vbes.objects.catalogue import catalogue_config, choose_split, object_specs
+    from vbes.pipeline.scales import SCALE_NAMES, scale_of
+
+    assert "paper-objects" in SCALE_NAMES
+    for task, catalogue, train, test in (("grasp", "grasp-paper", 207, 67), ("push", "push-paper", 75, 25)):
+        s, small = scale_of(task, "paper-objects"), scale_of(task, "small")
+        config = catalogue_config(catalogue)
+        split = list(choose_split(config, object_specs(config)).values())
+        assert (s.catalogue, split.count("train"), split.count("test")) == (catalogue, train, test)
+        assert config.test_configurations == 200 and s.episodes_per_configuration == 1
+        assert s.behaviors_per_scene is None and s.max_test_configurations is None
+        assert s.selector.preset == "small" and s.selector.steps == small.selector.steps
+        assert s.ablations.steps == small.ablations.steps and s.imitation == small.imitation
+    with pytest.raises(ConfigError, match="no preset for task 'grasp' at scale 'huge'"):
+        scale_of("grasp", "huge")

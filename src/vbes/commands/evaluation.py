@@ -10,6 +10,7 @@ from pathlib import Path
 
 from vbes.commands.flags import ConfigFlags, Flag
 from vbes.config import ConfigError, read_json
+from vbes.pipeline.scales import SCALE_NAMES
 
 #: The kind of a ``vbes evaluate`` folder (see :func:`vbes.files.claim_folder`).
 REPORT_KIND = "evaluation report"
@@ -216,7 +217,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "config; an interrupted run resumes where it stopped.",
     )
     rp.add_argument("--task", choices=["grasp", "push"], default="grasp", help="which task (default grasp)")
-    rp.add_argument("--scale", choices=["tiny", "small", "paper"], default="tiny", help="preset scale (default tiny)")
+    rp.add_argument(
+        "--scale",
+        choices=SCALE_NAMES,
+        default="tiny",
+        help="preset scale: tiny (minutes), small (the CPU reference), paper-objects (small's networks on the "
+        "paper's catalogues: 207/67 grasp, 75/25 push objects, 200 test episodes per cell), paper (needs a GPU); "
+        "default tiny",
+    )
     rp.add_argument("--out", default=None, help="run folder (default runs/reproduce/TASK-SCALE)")
     rp.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     _backend_args(rp)

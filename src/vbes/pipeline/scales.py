@@ -1,6 +1,9 @@
 """What each scale of ``vbes reproduce`` decides, per task, as the configs its stages run.
 
-tiny fits ``make demo`` (minutes on 2 cores); small is the CPU reference; paper needs a GPU.
+tiny fits ``make demo`` (minutes on 2 cores); small is the CPU reference; paper-objects is
+small's networks and budgets on the paper's catalogues (grasp-paper: 207 train / 67 test objects,
+push-paper: 75 / 25; every behavior on every scene, one episode per test configuration, so each
+cell has 200 episodes); paper needs a GPU.
 The configs are built on demand (:func:`scale_of`), so importing the pipeline stays light.
 """
 
@@ -87,7 +90,13 @@ PLANS: dict[tuple[str, str], tuple[str, int | None, int, int, dict[str, Any]]] =
     ("push", "tiny"): ("push-tiny", 5, 2, 2, {}),
     ("push", "small"): ("push-small", None, 4, 3, {}),
     ("push", "paper"): ("push-paper", 5, 3, 3, {}),
+    ("grasp", "paper-objects"): ("grasp-paper", None, 3, 1, {"val_fraction": 0.1}),
+    ("push", "paper-objects"): ("push-paper", None, 3, 1, {"val_fraction": 0.1}),
 }
+#: Scales that take the selector preset and the SELECTOR / IMITATION / GRASP_A3D rows of another.
+BASE: dict[str, str] = {"paper-objects": "small"}
+#: Every scale name, in the order the commands list them.
+SCALE_NAMES: tuple[str, ...] = ("tiny", "small", "paper-objects", "paper")
 
 
 def build(task: str, name: str) -> Scale:
@@ -96,21 +105,22 @@ def build(task: str, name: str) -> Scale:
     from vbes.selector.config import preset
 
     catalogue, behaviors, scenes, episodes, fields = PLANS[task, name]
-    selector = override(preset(name), **SELECTOR[name][0], **fields)
+    base = BASE.get(name, name)
+    selector = override(preset(base), **SELECTOR[base][0], **fields)
     abstract_3d = None
     if task == "grasp":
         from vbes.workflows.push_training import PushTrainConfig
 
         a3d = {"name": "abstract-3d", "task": "grasp", "catalogue": catalogue, "q_filter": False, "bc_alpha": 0.2}
-        abstract_3d = from_dict(PushTrainConfig, {**a3d, "keep": "best", **GRASP_A3D[name]}, "abstract_3d")
+        abstract_3d = from_dict(PushTrainConfig, {**a3d, "keep": "best", **GRASP_A3D[base]}, "abstract_3d")
     return Scale(
         catalogue,
         LIBRARIES[task],
         behaviors_per_scene=behaviors,
         scenes_per_configuration=scenes,
         selector=selector,
-        ablations=override(selector, **SELECTOR[name][1]),
-        imitation=from_dict(ImitationConfig, IMITATION[name], "imitation"),
+        ablations=override(selector, **SELECTOR[base][1]),
+        imitation=from_dict(ImitationConfig, IMITATION[base], "imitation"),
         episodes_per_configuration=episodes,
         abstract_3d=abstract_3d,
     )
