@@ -542,3 +542,46 @@ def test_the_paper_objects_scale_is_small_on_the_paper_catalogues():
         assert s.ablations.steps == small.ablations.steps and s.imitation == small.imitation
     with pytest.raises(ConfigError, match="no preset for task 'grasp' at scale 'huge'"):
         scale_of("grasp", "huge")
+
+
+def test_real_mesh_rows_import_their_set_once_and_report_beside_the_table(tmp_path, monkeypatch):
+    """grasp at paper-objects scores the pybullet and robosuite sets as extra test rows into
+    report/real-SET/, importing a set only where its catalogue does not find it; other scales none."""
+    from types import SimpleNamespace
+
+    import vbes.objects.real_sets as real_sets
+    import vbes.pipeline.real_meshes as stage
+    from vbes.pipeline.scales import scale_of
+
+    assert scale_of("grasp", "small").real_rows == () and scale_of("push", "paper-objects").real_rows == ()
+    scale = scale_of("grasp", "paper-objects")
+    assert scale.real_rows == ("pybullet", "robosuite")
+    monkeypatch.setattr(stage, "eval_config", lambda ctx, catalogue, episodes, top: (catalogue, episodes, top))
+    monkeypatch.setattr(stage, "eval_inputs", lambda ctx, config: {"evaluate": config})
+    evaluated = []
+
+    def run_evaluation(ctx, config, folder):
+        evaluated.append((config, folder))
+        return {"targets": {"vbes_success": {"met": False}}}
+
+    monkeypatch.setattr(stage, "run_evaluation", run_evaluation)
+    monkeypatch.setattr(real_sets, "real_set_path", lambda name: tmp_path / "sets" / name)
+    (tmp_path / "sets" / "pybullet").mkdir(parents=True)
+    (tmp_path / "sets" / "pybullet" / "manifest.json").write_text("{}")
+    imported = []
+    monkeypatch.setattr(
+        real_sets, "import_real_set", lambda name, v: imported.append(name) or (SimpleNamespace(accepted=[1]), [])
+    )
+    ctx = SimpleNamespace(scale=scale, report_dir=tmp_path / "report")
+    real = stage.RealMeshes(ctx)
+    assert real.inputs == {
+        "pybullet": {"evaluate": ("real-pybullet", 2, None)},
+        "robosuite": {"evaluate": ("real-robosuite", 2, None)},
+    }
+    assert real.outputs == [
+        tmp_path / "report" / "real-pybullet" / "summary.json",
+        tmp_path / "report" / "real-robosuite" / "summary.json",
+    ]
+    result = real()
+    assert imported == ["robosuite"] and [f.name for _, f in evaluated] == ["real-pybullet", "real-robosuite"]
+    assert result["robosuite"]["table"] == str(tmp_path / "report" / "real-robosuite" / "table.md")

@@ -95,6 +95,8 @@ def print_summary(summary: dict, out: Path) -> None:
     print(f"replayed sample episodes agreeing with the rollouts: {agree}/{n}")
     if (out / "training.md").is_file():  # vbes reproduce: what each learned row cost
         print((out / "training.md").read_text())
+    for real in sorted(out.glob("real-*/table.md")):  # vbes reproduce: the real-mesh test rows
+        print(f"## {real.parent.name} (test-only real meshes)\n\n{real.read_text()}")
     print(f"report: {(out / 'index.html').resolve()}")
 
 

@@ -257,18 +257,13 @@ def _add_import(obj_sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_objects_import_real(args: argparse.Namespace) -> int:
-    import tempfile
-
-    from vbes.objects.importer import ImportConfig, import_meshes
-    from vbes.objects.real_sets import arrange, package_folder, real_set_path
+    from vbes.objects.real_sets import import_real_set
     from vbes.sim.settle import SettleCheck
 
-    data = Path(args.data_dir) if args.data_dir else package_folder(args.set)
-    out = Path(args.out) if args.out else real_set_path(args.set)
-    with tempfile.TemporaryDirectory(prefix=f"vbes-{args.set}-") as tmp:
-        for rel in arrange(args.set, Path(tmp), data):
-            print(f"missing  {rel} (not in {data})")
-        report = import_meshes(Path(tmp), out, ImportConfig(name=args.set), SettleCheck(), overwrite=args.overwrite)
+    out, data = (Path(p) if p else None for p in (args.out, args.data_dir))
+    report, missing = import_real_set(args.set, SettleCheck(), out, data, overwrite=args.overwrite)
+    for line in missing:
+        print(f"missing  {line}")
     return _print_import_report(report)
 
 

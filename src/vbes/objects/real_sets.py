@@ -21,6 +21,7 @@ from __future__ import annotations
 import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from vbes.config import ConfigError
 from vbes.files import cache_dir
@@ -108,3 +109,22 @@ def arrange(name: str, dest: Path, data_dir: Path) -> list[str]:
             if not link.exists():
                 link.symlink_to(src.resolve())
     return missing
+
+
+def import_real_set(
+    name: str, validator: Any, out: Path | None = None, data_dir: Path | None = None, overwrite: bool = False
+) -> tuple[Any, list[str]]:
+    """Import real set ``name`` (``vbes objects import-real``): its package's meshes arranged by
+    category, imported and checked by ``validator`` (the simulator's settle check, which lives
+    above this layer) into ``out`` (default: where the catalogue preset real-NAME reads it).
+    Returns the import report and the meshes the package lacked."""
+    import tempfile
+
+    from vbes.objects.importer import ImportConfig, import_meshes
+
+    data = Path(data_dir) if data_dir else package_folder(name)
+    out = Path(out) if out else real_set_path(name)
+    with tempfile.TemporaryDirectory(prefix=f"vbes-{name}-") as tmp:
+        missing = [f"{rel} (not in {data})" for rel in arrange(name, Path(tmp), data)]
+        report = import_meshes(Path(tmp), out, ImportConfig(name=name), validator, overwrite=overwrite)
+    return report, missing

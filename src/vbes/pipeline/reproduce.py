@@ -1,7 +1,7 @@
 """``vbes reproduce --task grasp|push --scale tiny|small|paper``: the whole pipeline.
 
 Runs :data:`STAGES` in order (objects, library, collection, selector, baselines, imitation,
-evaluation, report), one module each in :mod:`vbes.pipeline`; a rerun skips the stages whose
+evaluation, real-meshes, report), one module each in :mod:`vbes.pipeline`; a rerun skips the stages whose
 records match (:mod:`vbes.pipeline.stage`), and the collection, selector training and rollouts
 resume inside a stage after an interruption. The scales are :mod:`vbes.pipeline.scales`.
 The names the one reproduce.py held before the stage modules stay importable from here (F401).
@@ -18,6 +18,7 @@ from vbes.pipeline.collection import Collection
 from vbes.pipeline.evaluation import TABLE_POLICIES, Evaluation  # noqa: F401
 from vbes.pipeline.imitation import IMITATION_RUNS, Imitation  # noqa: F401
 from vbes.pipeline.objects import Library, Objects
+from vbes.pipeline.real_meshes import RealMeshes
 from vbes.pipeline.report import Report, training_table  # noqa: F401
 from vbes.pipeline.scales import SCALES, Scale, scale_of  # noqa: F401
 from vbes.pipeline.selector import Selector
@@ -29,7 +30,17 @@ RUN_KIND = "reproduce run"
 RUN_ENTRIES = {"stages", "library.json", "data", "selector", "baselines", "report"}
 
 #: The stages in the order they run; each reads the outputs of those before it.
-STAGES: tuple[type[Stage], ...] = (Objects, Library, Collection, Selector, Baselines, Imitation, Evaluation, Report)
+STAGES: tuple[type[Stage], ...] = (
+    Objects,
+    Library,
+    Collection,
+    Selector,
+    Baselines,
+    Imitation,
+    Evaluation,
+    RealMeshes,
+    Report,
+)
 
 
 def is_reproduce_run(path: Path) -> bool:

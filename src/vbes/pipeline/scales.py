@@ -42,6 +42,9 @@ class Scale:
     max_test_configurations: int | None = None
     abstract_3d: PushTrainConfig | None = None
     """Grasp: the Abstract 3D baseline's training (push uses the zoo's generalist)."""
+    real_rows: tuple[str, ...] = ()
+    """Real-mesh sets scored as extra test rows (``vbes objects import-real`` names; never trained on)."""
+    real_episodes_per_configuration: int = 2
 
 
 def override(config: C, **fields: Any) -> C:
@@ -93,6 +96,8 @@ PLANS: dict[tuple[str, str], tuple[str, int | None, int, int, dict[str, Any]]] =
     ("grasp", "paper-objects"): ("grasp-paper", None, 3, 1, {"val_fraction": 0.1}),
     ("push", "paper-objects"): ("push-paper", None, 3, 1, {"val_fraction": 0.1}),
 }
+#: (task, scale) -> the real-mesh sets scored beside the test split (the grasp categories' meshes).
+REAL_ROWS: dict[tuple[str, str], tuple[str, ...]] = {("grasp", "paper-objects"): ("pybullet", "robosuite")}
 #: Scales that take the selector preset and the SELECTOR / IMITATION / GRASP_A3D rows of another.
 BASE: dict[str, str] = {"paper-objects": "small"}
 #: Every scale name, in the order the commands list them.
@@ -123,6 +128,7 @@ def build(task: str, name: str) -> Scale:
         imitation=from_dict(ImitationConfig, IMITATION[base], "imitation"),
         episodes_per_configuration=episodes,
         abstract_3d=abstract_3d,
+        real_rows=REAL_ROWS.get((task, name), ()),
     )
 
 
