@@ -588,3 +588,19 @@ def test_sealed_objects_are_the_held_out_and_the_test_only_ones(ref, tmp_path):
     header = {"catalogue": {**to_dict(tiny), "imported_test": [str(tmp_path / "elsewhere")]}}
     fallback = sealed_objects(SimpleNamespace(header=header, path=ref))
     assert fallback == dict.fromkeys(set(SceneDataset(ref, split="test", views=None).objects), "test")
+
+
+def test_sessions_record_mujoco_and_a_resume_under_another_version_says_so(ref, config, tmp_path, capsys):
+    import mujoco
+
+    out = _copy(ref, tmp_path)
+    meta = json.loads((out / "zarr.json").read_text())
+    sessions = meta["attributes"]["vbes_data"]["sessions"]
+    assert sessions[0]["mujoco_version"] == mujoco.__version__
+    sessions[0]["mujoco_version"] = "3.9.9"  # as if collected under another MuJoCo
+    (out / "zarr.json").write_text(json.dumps(meta))
+    report = collect(config, out, workers=1, progress=True)
+    assert report.new_scenes == 0
+    text = capsys.readouterr().out
+    assert f"resuming scenes collected under MuJoCo 3.9.9 with {mujoco.__version__}" in text
+    assert SceneStore.open(out).header["sessions"][-1]["mujoco_version"] == mujoco.__version__

@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from vbes.config import ConfigError, from_dict, require
 from vbes.data.plan import CollectConfig, Resolved, ScenePlan, make_env, resolve
-from vbes.data.store import SceneStore, host_session, make_header
+from vbes.data.store import SceneStore, host_session, make_header, other_mujoco
 
 Backend = Literal["local", "ray"]
 #: Times a scene is retried after its worker was lost, before the collection gives up.
@@ -406,6 +406,12 @@ def collect(
     header = make_header(resolved)
     session = host_session(backend=backend, workers=workers, git_commit=header["git_commit"])
     with SceneStore.open_for_writing(out, header, resolved.plan, session) as store:
+        others = other_mujoco(store.header)
+        if others and progress:
+            print(
+                f"[collect] {out}: resuming scenes collected under MuJoCo {', '.join(others)} with "
+                f"{session['mujoco_version']}; outcomes may differ between versions (BENCHMARKS.md)"
+            )
         done = set(store.committed)
         todo = [s for s in resolved.plan if s.index not in done]
         per_scene = resolved.trials_per_scene

@@ -719,11 +719,23 @@ def _plan_arrays(header: dict[str, Any], plan: list[ScenePlan]) -> dict[str, np.
 
 
 def host_session(**fields: Any) -> dict[str, Any]:
-    """A session entry of the header: when, where and with which vbes a collection ran."""
+    """A session entry of the header: when, where and with which vbes and MuJoCo a collection
+    ran (outcomes can differ between MuJoCo versions: a resume under another one is noted)."""
+    import mujoco
+
     from vbes import __version__
 
     now = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
-    return {"started": now, "host": socket.gethostname(), "pid": os.getpid(), "vbes_version": __version__, **fields}
+    host = {"started": now, "host": socket.gethostname(), "pid": os.getpid(), "vbes_version": __version__}
+    return {**host, "mujoco_version": mujoco.__version__, **fields}
+
+
+def other_mujoco(header: dict[str, Any]) -> list[str]:
+    """The MuJoCo versions of a store's earlier sessions that differ from this process's."""
+    import mujoco
+
+    seen = {str(s["mujoco_version"]) for s in header.get("sessions", [])[:-1] if "mujoco_version" in s}
+    return sorted(seen - {mujoco.__version__})
 
 
 def disk_usage(path: Path) -> tuple[int, int]:
