@@ -585,3 +585,36 @@ def test_real_mesh_rows_import_their_set_once_and_report_beside_the_table(tmp_pa
     result = real()
     assert imported == ["robosuite"] and [f.name for _, f in evaluated] == ["real-pybullet", "real-robosuite"]
     assert result["robosuite"]["table"] == str(tmp_path / "report" / "real-robosuite" / "table.md")
+
+
+def test_reproduce_stops_after_the_named_stage(tmp_path, monkeypatch):
+    """--stop-after cuts the run after a stage (the rest untouched, no summary); a name that
+    is no stage is a one-line error before anything runs."""
+    import vbes.pipeline.reproduce as reproduce_module
+    from vbes.pipeline.stage import Stage
+
+    ran = []
+
+    def stage(label: str) -> type:
+        class Made(Stage):
+            name = label
+            recorded = False
+
+            def __call__(self):
+                ran.append(self.name)
+                return {"done": self.name}
+
+        return Made
+
+    monkeypatch.setattr(reproduce_module, "STAGES", tuple(stage(n) for n in ("objects", "collection", "report")))
+    summary, _ = reproduce_module.reproduce(
+        "grasp", "tiny", out=tmp_path / "run", progress=False, stop_after="collection"
+    )
+    assert summary is None and ran == ["objects", "collection"]
+    summary, _ = reproduce_module.reproduce("grasp", "tiny", out=tmp_path / "run", progress=False)
+    assert summary == {"done": "report"} and ran[2:] == ["objects", "collection", "report"]
+    with pytest.raises(
+        ConfigError, match=r"^--stop-after: expected one of objects, collection, report, got 'selecter'$"
+    ):
+        reproduce_module.reproduce("grasp", "tiny", out=tmp_path / "other", stop_after="selecter")
+    assert not (tmp_path / "other").exists()

@@ -145,7 +145,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         ray_address=args.ray_address,
         progress=not args.no_progress,
         overwrite=args.overwrite,
+        stop_after=args.stop_after,
     )
+    if summary is None:
+        print(f"[reproduce] stopped after {args.stop_after}; the same command without --stop-after goes on from there")
+        return 0
     print_summary(summary, out)
     return 0
 
@@ -228,6 +232,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "default tiny",
     )
     rp.add_argument("--out", default=None, help="run folder (default runs/reproduce/TASK-SCALE)")
+    rp.add_argument(
+        "--stop-after",
+        default=None,
+        metavar="STAGE",
+        help="stop once this stage is done (objects, library, collection, selector, baselines, imitation, "
+        "evaluation, real-meshes, report), to cut a long run into sessions; rerun to go on",
+    )
     rp.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     _backend_args(rp)
     rp.set_defaults(func=_cmd_reproduce)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from vbes.config import ConfigError
 from vbes.files import claim_folder, mark_folder
 from vbes.pipeline.baselines import AblationRun, Baselines, ablation_runs  # noqa: F401
 from vbes.pipeline.collection import Collection
@@ -60,9 +61,16 @@ def reproduce(
     ray_address: str | None = None,
     progress: bool = True,
     overwrite: bool = False,
-) -> tuple[dict[str, Any], Path]:
+    stop_after: str | None = None,
+) -> tuple[dict[str, Any] | None, Path]:
     """Run (or resume) the pipeline; the evaluation summary and the run folder. ``out`` must
-    be new, empty or a run folder, unless ``overwrite``."""
+    be new, empty or a run folder, unless ``overwrite``. ``stop_after``: the name of the last
+    stage to run (the summary is then None), so that a long run can be cut into sessions: the
+    stage records and the small outputs (checkpoints, reports) carry a later run past the
+    stages they match, and a store it lacks is collected again (collection is deterministic)."""
+    names = [stage.name for stage in STAGES]
+    if stop_after is not None and stop_after not in names:
+        raise ConfigError(f"--stop-after: expected one of {', '.join(names)}, got {stop_after!r}")
     settings = scale_of(task, scale)
     # absolute: the stage records hold paths under it, and the same folder named from another
     # directory (or relative vs absolute) must match them
@@ -71,5 +79,9 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     mark_folder(out, RUN_KIND)
     ctx = Context(task, settings, out, Pipeline(out), workers, backend, ray_address, progress)
-    results = {stage.name: ctx.run(stage) for stage in STAGES}
+    results = {}
+    for stage in STAGES:
+        results[stage.name] = ctx.run(stage)
+        if stage.name == stop_after:
+            return None, ctx.report_dir
     return results[Report.name], ctx.report_dir
