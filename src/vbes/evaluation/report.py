@@ -93,7 +93,7 @@ def with_hindsight(rollouts: Rollouts, scores: Scores) -> Scores:
 def differences(rollouts: Rollouts, scores: Scores, key: str) -> dict[str, Any]:
     """Paired differences: ``key`` minus every other row, per rig (``"vbes - best-single"``),
     and every selector row's other rigs minus its first (``"vbes@unseen - vbes@training"``)."""
-    if key not in scores.policies:
+    if key not in scores.policies or not rollouts.episodes:
         return {}
     objects = object_index(rollouts)
     first = scores.rigs[0]
