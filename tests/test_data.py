@@ -574,19 +574,19 @@ def test_sealed_objects_are_the_held_out_and_the_test_only_ones(ref, tmp_path):
 
     tiny = catalogue_config("push-tiny")
     held = {n for n, s in choose_split(tiny, object_specs(tiny)).items() if s == "test"}
-    store = SimpleNamespace(header=SceneDataset(ref, views=None).header, path=ref)
+    store = SceneDataset(ref, views=None)
     assert sealed_objects(store) == dict.fromkeys(held, "test") and held
+
+    def with_catalogue(catalogue: dict) -> SimpleNamespace:  # the store's scenes under another header
+        return SimpleNamespace(header={"catalogue": catalogue}, objects=store.objects, splits=store.splits)
+
     real = tmp_path / "real"
     real.mkdir()
     entry = {"name": "mug-real", "category": "mug", "file": "mug-real.npz"}
     (real / "manifest.json").write_text(json.dumps({"version": 1, "objects": [entry]}))
-    header = {"catalogue": {**to_dict(tiny), "imported_test": [str(real)]}}
-    assert sealed_objects(SimpleNamespace(header=header, path=ref)) == {
-        **dict.fromkeys(held, "test"),
-        "mug-real": "test-only",
-    }
-    header = {"catalogue": {**to_dict(tiny), "imported_test": [str(tmp_path / "elsewhere")]}}
-    fallback = sealed_objects(SimpleNamespace(header=header, path=ref))
+    found = sealed_objects(with_catalogue({**to_dict(tiny), "imported_test": [str(real)]}))
+    assert found == {**dict.fromkeys(held, "test"), "mug-real": "test-only"}
+    fallback = sealed_objects(with_catalogue({**to_dict(tiny), "imported_test": [str(tmp_path / "elsewhere")]}))
     assert fallback == dict.fromkeys(set(SceneDataset(ref, split="test", views=None).objects), "test")
 
 

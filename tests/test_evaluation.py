@@ -255,7 +255,7 @@ def test_report_intervals_over_objects_hindsight_row_and_paired_differences(run,
     from vbes.stats import object_bootstrap, paired_object_bootstrap
 
     r = load_rollouts(run)
-    ctx = PolicyContext(r.behaviors, "push", "push-3", training_success={"a": 0.0} | dict.fromkeys(r.behaviors, 0.1))
+    ctx = PolicyContext(r.behaviors, "push", "push-3", training_success=dict.fromkeys(r.behaviors, 0.1))
     policies = {k: make_policy(k, ctx) for k in ("random", "best-single", "oracle")}
     policies["test-last"] = make_policy("test-last", ctx)
     scores = with_hindsight(r, score(r, policies, progress=False))
@@ -618,3 +618,14 @@ def test_reproduce_stops_after_the_named_stage(tmp_path, monkeypatch):
     ):
         reproduce_module.reproduce("grasp", "tiny", out=tmp_path / "other", stop_after="selecter")
     assert not (tmp_path / "other").exists()
+
+
+def test_reproduce_help_names_every_stage_stop_after_takes(capsys):
+    """--stop-after's help lists the stages by hand (the parser does not import them): it must
+    name each of STAGES, in order."""
+    from vbes.pipeline.reproduce import STAGES
+
+    with pytest.raises(SystemExit):
+        main(["reproduce", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"({', '.join(s.name for s in STAGES)})" in text

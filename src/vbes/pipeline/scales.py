@@ -45,6 +45,7 @@ class Scale:
     real_rows: tuple[str, ...] = ()
     """Real-mesh sets scored as extra test rows (``vbes objects import-real`` names; never trained on)."""
     real_episodes_per_configuration: int = 2
+    """Episodes per configuration of each real-mesh row (their catalogues have few configurations)."""
 
 
 def override(config: C, **fields: Any) -> C:
@@ -100,8 +101,8 @@ PLANS: dict[tuple[str, str], tuple[str, int | None, int, int, dict[str, Any]]] =
 REAL_ROWS: dict[tuple[str, str], tuple[str, ...]] = {("grasp", "paper-objects"): ("pybullet", "robosuite")}
 #: Scales that take the selector preset and the SELECTOR / IMITATION / GRASP_A3D rows of another.
 BASE: dict[str, str] = {"paper-objects": "small"}
-#: Every scale name, in the order the commands list them.
-SCALE_NAMES: tuple[str, ...] = ("tiny", "small", "paper-objects", "paper")
+#: Every scale name, in the order PLANS first names them.
+SCALE_NAMES: tuple[str, ...] = tuple(dict.fromkeys(name for _, name in PLANS))
 
 
 def build(task: str, name: str) -> Scale:

@@ -329,9 +329,9 @@ def sealed_objects(store: Any) -> dict[str, str]:
     """The objects of ``store``'s catalogue that are sealed for tuning, by name: ``"test"`` (the
     catalogue's held-out instances) or ``"test-only"`` (its ``imported_test`` sets). Where the
     catalogue cannot be resolved here (an imported set on another machine), every object of
-    the store's test scenes counts as sealed."""
+    the store's test scenes counts as sealed. ``store``: an opened scene store (its header, and
+    its scenes' ``objects`` and ``splits``)."""
     from vbes.config import from_dict
-    from vbes.data import SceneDataset
     from vbes.objects.catalogue import CatalogueConfig, choose_split, object_specs
 
     try:
@@ -339,7 +339,7 @@ def sealed_objects(store: Any) -> dict[str, str]:
         specs = object_specs(config)
         split = choose_split(config, specs)
     except (ConfigError, OSError, KeyError, TypeError, ValueError):
-        return dict.fromkeys(SceneDataset(store.path, split="test", views=None).objects, "test")
+        return dict.fromkeys((o for o, s in zip(store.objects, store.splits, strict=True) if s == "test"), "test")
     only = {s.name for s in specs if s.test_only}
     return {name: "test-only" if name in only else "test" for name, s in split.items() if s == "test"}
 
@@ -347,8 +347,6 @@ def sealed_objects(store: Any) -> dict[str, str]:
 def refuse_sealed(train: list[Any], val: list[Any]) -> None:
     """One-line error for a validation store holding test objects of a training store's
     catalogue, or test-only objects of its own (the sealed test split: docs/evaluation.md)."""
-    from vbes.data import SceneDataset
-
     held: dict[str, str] = {}
     for t in train:
         held.update({n: f"a test object of {t.header['catalogue']['name']}" for n in sealed_objects(t)})
@@ -356,7 +354,7 @@ def refuse_sealed(train: list[Any], val: list[Any]) -> None:
         own = {
             n: f"test-only in {v.header['catalogue']['name']}" for n, k in sealed_objects(v).items() if k == "test-only"
         }
-        seen = sorted(set(SceneDataset(v.path, views=None).objects) & (held.keys() | own.keys()))
+        seen = sorted(set(v.objects) & (held.keys() | own.keys()))
         if seen:
             why = {**held, **own}[seen[0]]
             raise ConfigError(
