@@ -276,6 +276,18 @@ def angle_between_rotations(r1: np.ndarray, r2: np.ndarray) -> float:
     return math.acos(float(np.clip(cos, -1.0, 1.0)))
 
 
+def rotation_vector(rot: np.ndarray) -> np.ndarray:
+    """Axis times angle (radians, 0..pi) of a rotation matrix: the rotation error an IK step
+    turns by."""
+    quat = matrix_to_quat(rot)
+    if quat[0] < 0:
+        quat = -quat
+    sin_half = float(np.linalg.norm(quat[1:]))
+    if sin_half < 1e-12:
+        return np.zeros(3)
+    return quat[1:] / sin_half * (2.0 * math.atan2(sin_half, float(quat[0])))
+
+
 def point_on_segment(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """Where ``point``'s nearest point on the segment ``a``-``b`` lies (0 at ``a``, 1 at ``b``)
     and how far ``point`` is from it (metres)."""

@@ -1,6 +1,8 @@
-"""Simulation: the Fetch tabletop scene, camera rigs, rendering and the gymnasium envs.
+"""Simulation: the Fetch tabletop scene, the Panda transport scene, camera rigs, rendering and
+the gymnasium envs.
 
-Importing this package registers ``vbes/Push-v0`` and ``vbes/Grasp-v0`` with gymnasium.
+Importing this package registers ``vbes/Push-v0``, ``vbes/Grasp-v0`` and ``vbes/Transport-v0``
+with gymnasium.
 """
 
 import gymnasium as gym
@@ -22,9 +24,14 @@ from vbes.sim.env import (
 from vbes.sim.render import View
 from vbes.sim.scene import SceneConfig
 
-ENV_IDS = {"push": "vbes/Push-v0", "grasp": "vbes/Grasp-v0"}
+ENV_IDS = {"push": "vbes/Push-v0", "grasp": "vbes/Grasp-v0", "transport": "vbes/Transport-v0"}
+_ENTRIES = {
+    "push": "vbes.sim.env:PushEnv",
+    "grasp": "vbes.sim.env:GraspEnv",
+    "transport": "vbes.sim.transport:TransportEnv",
+}
 
-for _id, _entry in ((ENV_IDS["push"], "vbes.sim.env:PushEnv"), (ENV_IDS["grasp"], "vbes.sim.env:GraspEnv")):
+for _id, _entry in ((ENV_IDS[task], _ENTRIES[task]) for task in ENV_IDS):
     if _id not in gym.registry:
         gym.register(id=_id, entry_point=_entry)
 

@@ -1,0 +1,207 @@
+"""The transport task's pieces: the Panda and its IK, particle-tight containers and their fill,
+the plate's counting, the env's API, and one scripted pour against one set-down cup."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+from gymnasium.utils.env_checker import check_env
+
+import vbes.sim  # noqa: F401  (registers the envs)
+from vbes import geometry
+from vbes.config import ConfigError
+from vbes.objects.containers import ContainerShape, Contents, TransportItem, container_model, fill_positions
+from vbes.objects.model import primitive_object
+from vbes.sim.panda import FINGER_RANGE, HOME_QPOS, PandaConfig, PandaIK
+from vbes.sim.transport import (
+    TransportEnv,
+    TransportSceneConfig,
+    inside_container,
+    points_on_plate,
+    transport_action,
+)
+
+BASE = np.array([0.0, 0.0, 0.4])
+
+
+@pytest.fixture(scope="module")
+def ik() -> PandaIK:
+    return PandaIK(PandaConfig(), BASE)
+
+
+def test_grip_site_lies_between_the_fingertip_pads(ik: PandaIK) -> None:
+    """The grip point is the midpoint of the two fingers' main pads (an independent reference:
+    the compiled pad geoms' world centres), on the hand's approach axis."""
+    m, d = ik.model, ik.data
+    d.qpos[ik.qadr] = HOME_QPOS
+    mujoco.mj_forward(m, d)
+    pads = []
+    for finger in ("left_finger", "right_finger"):
+        body = m.body("panda/" + finger).id
+        geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == body and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+        pads.append(d.geom_xpos[max(geoms, key=lambda g: float(m.geom_size[g].prod()))])
+    midpoint = (pads[0] + pads[1]) / 2
+    assert np.linalg.norm(d.site_xpos[ik.site] - midpoint) < 0.003
+
+
+@pytest.mark.parametrize(
+    ("pos", "angles"),
+    [
+        ((0.45, 0.0, 0.70), (0.0, math.pi / 2, 0.0)),  # top-down over the region
+        ((0.55, -0.15, 0.50), (math.pi / 2, 0.0, 0.0)),  # horizontal, toward +y
+        ((0.50, 0.15, 0.58), (math.pi / 2, 0.0, 1.2)),  # rolled as in a pour
+    ],
+)
+def test_ik_reaches_poses_in_the_workspace(ik: PandaIK, pos: tuple, angles: tuple) -> None:
+    target, rot = np.asarray(pos), geometry.gripper_rotation(*angles)
+    q = HOME_QPOS.copy()
+    for _ in range(20):  # a few control steps' worth of iterations from home
+        q = ik.solve(q, target, rot)
+    reached, turned = ik.forward(q)
+    assert np.linalg.norm(reached - target) < 0.003
+    twin = rot @ geometry.rot_x(math.pi)  # the fingers are symmetric: either grasps alike
+    err = min(geometry.angle_between_rotations(turned, r) for r in (rot, twin))
+    assert math.degrees(err) < 2.0
+    assert np.all(q >= ik.lo) and np.all(q <= ik.hi)
+
+
+def test_ik_stays_inside_joint_limits_for_an_unreachable_pose(ik: PandaIK) -> None:
+    q = ik.solve(HOME_QPOS, np.array([1.5, 0.0, 0.4]), geometry.gripper_rotation(0.0, math.pi / 2))
+    assert np.all(q >= ik.lo) and np.all(q <= ik.hi) and np.all(np.isfinite(q))
+
+
+def test_rotation_vector_matches_its_definition() -> None:
+    axis = np.array([0.3, -0.5, 0.81])
+    axis /= np.linalg.norm(axis)
+    for angle in (0.0, 0.4, 2.5, math.pi - 1e-3):
+        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        rot = np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k  # Rodrigues
+        assert np.allclose(geometry.rotation_vector(rot), axis * angle, atol=1e-6)
+
+
+def test_fill_lies_in_the_cavity_without_overlaps() -> None:
+    shape = ContainerShape()
+    contents = Contents("granular", 90, radius=0.004)
+    points = fill_positions(shape, contents)
+    assert points.shape == (90, 3)
+    assert np.all(inside_container(points, shape))
+    # every particle clears the wall and base by its radius
+    assert np.all(np.hypot(points[:, 0], points[:, 1]) + contents.radius <= shape.top_radius - shape.wall)
+    assert np.all(points[:, 2] - contents.radius >= shape.wall)
+    gaps = np.linalg.norm(points[:, None] - points[None], axis=2) + np.eye(90)
+    assert gaps.min() >= 2 * contents.radius
+
+
+def test_container_pieces_close_the_wall() -> None:
+    """Every point of the wall's mid-surface is inside some collision piece (no slot a particle
+    could pass), and the visual shell's radius at the rim is the shape's."""
+    shape = ContainerShape()
+    model = container_model(shape)
+    assert len(model.collision) == shape.segments + 1
+    pieces = [trimesh.Trimesh(v, f) for v, f in model.collision[1:]]
+    angles = np.linspace(0, 2 * math.pi, 181)
+    for z in (0.01, shape.height / 2, shape.height - 0.005):
+        r = shape.inner_radius(z) + shape.wall / 2
+        pts = np.stack([r * np.cos(angles), r * np.sin(angles), np.full_like(angles, z)], axis=1)
+        covered = np.any([p.contains(pts) for p in pieces], axis=0)
+        assert covered.all()
+    assert np.isclose(np.hypot(*model.vertices[:, :2].T).max(), shape.top_radius, atol=1e-3)
+
+
+def test_points_on_plate_counts_the_disc_and_height() -> None:
+    top = np.array([0.5, 0.15, 0.416])
+    pts = np.array(
+        [
+            [0.5, 0.15, 0.42],  # on it
+            [0.59, 0.15, 0.42],  # inside the 0.1 m disc
+            [0.61, 0.15, 0.42],  # outside
+            [0.5, 0.15, 0.47],  # 5.4 cm above: too high
+            [0.5, 0.15, 0.40],  # under the top (on the table)
+        ]
+    )
+    assert points_on_plate(pts, top, 0.10).tolist() == [True, True, False, False, False]
+
+
+def test_bad_items_and_scenes_fail_with_one_line_errors() -> None:
+    block = primitive_object("box", (0.05, 0.05, 0.05))
+    with pytest.raises(ConfigError, match=r"items\[sand\]: a granular item needs a container"):
+        TransportItem("sand", "granular", block).validate()
+    with pytest.raises(ConfigError, match=r"contents.count: expected an integer >= 1"):
+        TransportItem("sand", "granular", block, ContainerShape(), Contents("granular", 0)).validate()
+    with pytest.raises(ConfigError, match=r"do not fit in the cup \(room for"):
+        TransportItem("sand", "granular", block, ContainerShape(), Contents("granular", 5000)).validate()
+    with pytest.raises(ConfigError, match=r"scene.plate_offset_y: the plate's far edge is .* expected within"):
+        TransportSceneConfig(plate_offset_y=0.9).validate()
+    with pytest.raises(ConfigError, match=r"a rigid item holds no particles"):
+        TransportItem("cup", "rigid", block, ContainerShape(), Contents()).validate()
+
+
+def test_env_api_and_check_env() -> None:
+    env = gym.make("vbes/Transport-v0", max_episode_steps=5)
+    u = env.unwrapped
+    assert isinstance(u, TransportEnv)
+    check_env(u, skip_render_check=True)
+    obs, info = env.reset(seed=3, options={"item": 0})
+    assert obs["observation"].shape == (u.observation_space["observation"].shape[0],)
+    assert info["kind"] == "rigid"
+    lo = u.config.scene.region_center[:2] - np.asarray(u.config.scene.region_size) / 2
+    assert np.all(np.asarray(info["pose"][:2]) >= lo)
+    obs, reward, _, _, info = env.step(np.zeros(7, dtype=np.float32))
+    assert reward == float(u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+    batch = u.compute_reward(np.array([[0.2], [0.7]]), np.array([[0.5], [0.5]]), None)
+    assert batch.tolist() == [-1.0, 0.0]
+    with pytest.raises(ConfigError, match="reset options: unknown key 'goal'"):
+        env.reset(options={"goal": 1})
+
+
+def _pour_or_set_down(env: TransportEnv, pour: bool) -> dict:
+    """A side grasp 8 mm past the cup's axis, a carry over the plate, then a 120-degree roll
+    (pour) or a set-down and release; returns the last step's info."""
+    env.reset(seed=0, options={"item": 1, "pose": (0.5, -0.1, 0.0)})
+    st = env.abstract_state()
+    c, h = st.box_center, st.box_half_extents
+    rot = geometry.gripper_rotation(math.pi / 2, 0.0, 0.0)
+    grasp = np.array([c[0], c[1] + 0.008, c[2] - h[2] + 0.055])
+    plate = env.config.scene.plate_center
+    over = np.array([plate[0], plate[1], plate[2] + (0.18 if pour else 0.07)])
+    plan = [(grasp - [0, 0.12, 0], 1.0, None, 60), (grasp, 1.0, 0.006, 40), (None, 0.0, None, 15)]
+    plan += [(grasp + [0, 0, 0.15], 0.0, 0.006, 40), (over, 0.0, 0.006, 70)]
+    info: dict = {}
+
+    def go(target, turn, fingers, step, steps) -> None:
+        nonlocal info
+        for _ in range(steps):
+            st = env.abstract_state()
+            aim = st.grip_pos if target is None else target
+            info = env.step(transport_action(st, aim, turn, fingers, env.config.max_dpos, step))[4]
+
+    for target, fingers, step, steps in plan:
+        go(target, rot, fingers, step, steps)
+    if pour:
+        for k in range(60):
+            go(over, geometry.gripper_rotation(math.pi / 2, 0.0, math.radians(2 * (k + 1))), 0.0, None, 1)
+        go(over, geometry.gripper_rotation(math.pi / 2, 0.0, math.radians(120)), 0.0, None, 40)
+    else:
+        go(None, rot, 1.0, None, 25)
+        go(over + [0, -0.08, 0.05], rot, 1.0, None, 25)
+    return info
+
+
+def test_a_pour_succeeds_and_a_set_down_cup_does_not() -> None:
+    """The success rule's point: grains poured onto the plate count, grains still in a cup that
+    stands on the plate do not."""
+    cup = ContainerShape()
+    item = TransportItem("cup-grains", "granular", container_model(cup), cup, Contents("granular", 60))
+    env = TransportEnv(items=[item, item], max_episode_steps=400)
+    poured = _pour_or_set_down(env, pour=True)
+    assert not poured["blowup"]
+    assert poured["on_plate"] >= 0.5 and poured["is_success"] == 1.0
+    set_down = _pour_or_set_down(env, pour=False)
+    assert not set_down["blowup"]
+    assert set_down["on_plate"] < 0.1 and set_down["is_success"] == 0.0
+    assert float(np.mean(env.data.qpos[env.scene.finger_qpos])) > 0.5 * FINGER_RANGE
