@@ -14,6 +14,9 @@ from gymnasium.utils.env_checker import check_env
 
 import vbes.sim  # noqa: F401  (registers the envs)
 from vbes import geometry
+from vbes.behaviors.base import BehaviorSpec, build_library, make_behavior
+from vbes.behaviors.library import library_spec
+from vbes.behaviors.runner import run_episode
 from vbes.config import ConfigError
 from vbes.objects.containers import ContainerShape, Contents, TransportItem, container_model, fill_positions
 from vbes.objects.model import primitive_object
@@ -178,7 +181,7 @@ def _pour_or_set_down(env: TransportEnv, pour: bool) -> dict:
         for _ in range(steps):
             st = env.abstract_state()
             aim = st.grip_pos if target is None else target
-            info = env.step(transport_action(st, aim, turn, fingers, env.config.max_dpos, step))[4]
+            info = env.step(transport_action(st, aim, turn, fingers, env.config.control.max_dpos, step))[4]
 
     for target, fingers, step, steps in plan:
         go(target, rot, fingers, step, steps)
@@ -205,3 +208,32 @@ def test_a_pour_succeeds_and_a_set_down_cup_does_not() -> None:
     assert not set_down["blowup"]
     assert set_down["on_plate"] < 0.1 and set_down["is_success"] == 0.0
     assert float(np.mean(env.data.qpos[env.scene.finger_qpos])) > 0.5 * FINGER_RANGE
+
+
+def test_transport_library_is_13_angles_times_place_and_pour() -> None:
+    spec = library_spec("transport-26")
+    assert spec.task == "transport" and len(spec.behaviors) == 26
+    behaviors = build_library(spec)
+    angles = {(b.params.approach, b.params.yaw_deg, b.params.elevation_deg) for b in behaviors}
+    assert len(angles) == 13
+    for mode in ("place", "pour"):
+        assert sum(b.params.mode == mode for b in behaviors) == 13
+    with pytest.raises(ConfigError, match=r"elevation_deg: expected 90 for top, 0..75 for side grasps"):
+        make_behavior(BehaviorSpec("x", "transport", {"approach": "top", "elevation_deg": 45.0}))
+
+
+def test_library_place_moves_a_block_and_pour_empties_a_cup_but_place_does_not() -> None:
+    """The task's point on two items: a block is placed (a rigid item rests on the plate), a cup
+    of grains is poured (success) or set down on the plate full (failure)."""
+    cup = ContainerShape()
+    block = TransportItem("block", "rigid", primitive_object("box", (0.05, 0.05, 0.05)))
+    grains = TransportItem("cup-grains", "granular", container_model(cup), cup, Contents("granular", 60))
+    env = TransportEnv(items=[block, grains], max_episode_steps=420)
+    lib = {b.name: b for b in build_library(library_spec("transport-26"))}
+    pose = {"pose": (0.5, -0.1, 0.0)}
+    placed = run_episode(env, lib["place-top-y000"], seed=0, options={"item": 0, **pose})
+    assert placed.success and not placed.blowup
+    poured = run_episode(env, lib["pour-right-e00"], seed=0, options={"item": 1, **pose})
+    assert poured.success and env.on_plate() >= 0.5
+    set_down = run_episode(env, lib["place-right-e00"], seed=0, options={"item": 1, **pose})
+    assert not set_down.success and env.on_plate() < 0.1

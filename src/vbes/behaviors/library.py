@@ -8,6 +8,7 @@ from vbes.behaviors import zoo
 from vbes.behaviors.base import BehaviorSpec, LibrarySpec
 from vbes.behaviors.grasp import grasp_library_spec
 from vbes.behaviors.push import scripted_push_library_spec
+from vbes.behaviors.transport import transport_library_spec
 from vbes.config import ConfigError
 
 
@@ -36,6 +37,7 @@ LIBRARIES = {
     "grasp-30": grasp_library_spec,
     "push-scripted": scripted_push_library_spec,
     "push-zoo": push_zoo_library_spec,
+    "transport-26": transport_library_spec,
 }
 
 

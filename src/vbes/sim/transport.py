@@ -38,7 +38,7 @@ from vbes.config import ConfigError, deep_merge, from_dict, require, to_dict
 from vbes.objects.containers import ContainerShape, Contents, TransportItem, container_model, fill_positions
 from vbes.objects.model import primitive_object
 from vbes.sim.cameras import CameraRig, CameraRigConfig, ViewSpec
-from vbes.sim.env import OBS_DIM, AbstractState
+from vbes.sim.env import OBS_DIM, AbstractState, ControlConfig
 from vbes.sim.panda import (
     ARM_JOINTS,
     FETCH_T_HAND,
@@ -135,6 +135,11 @@ class TransportSceneConfig:
             )
 
 
+def transport_control() -> ControlConfig:
+    """Absolute gripper angles, 2 cm per step and axis, 25 Hz."""
+    return ControlConfig(orientation="absolute", max_dpos=0.02, substeps=20)
+
+
 @dataclass
 class TransportConfig:
     """Everything that defines a transport env instance."""
@@ -142,10 +147,9 @@ class TransportConfig:
     scene: TransportSceneConfig = field(default_factory=TransportSceneConfig)
     panda: PandaConfig = field(default_factory=PandaConfig)
     cameras: CameraRigConfig = field(default_factory=default_rig)
-    max_dpos: float = 0.02
-    """Largest grip-target move per step and axis (metres)."""
-    substeps: int = 20
-    """Physics steps per control step (20 x 2 ms = 25 Hz)."""
+    control: ControlConfig = field(default_factory=transport_control)
+    """Only ``max_dpos`` (grip-target move per step and axis) and ``substeps`` (physics steps per
+    control step) apply: the orientation is always absolute (see :class:`TransportEnv`)."""
     max_episode_steps: int = 250
     success_fraction: float = 0.5
     """Share of the particles that must land on the plate (the paper's half)."""
@@ -158,8 +162,8 @@ class TransportConfig:
     def validate(self) -> None:
         self.scene.validate()
         self.panda.validate()
-        require(self.max_dpos > 0, "max_dpos", "a positive step", self.max_dpos)
-        require(self.substeps >= 1, "substeps", "an integer >= 1", self.substeps)
+        self.control.validate()
+        require(self.control.orientation == "absolute", "control.orientation", "'absolute'", self.control.orientation)
         require(self.max_episode_steps >= 1, "max_episode_steps", "an integer >= 1", self.max_episode_steps)
         require(0 < self.success_fraction <= 1, "success_fraction", "a fraction in (0, 1]", self.success_fraction)
 
@@ -473,12 +477,12 @@ class TransportEnv(gym.Env):
         a = np.clip(a, -1.0, 1.0)
         lo = np.array([0.0, -0.6, self.config.scene.table_height])
         hi = np.array([0.9, 0.6, self.config.scene.table_height + 0.6])
-        self._target_pos = np.clip(self._target_pos + a[:3] * self.config.max_dpos, lo, hi)
+        self._target_pos = np.clip(self._target_pos + a[:3] * self.config.control.max_dpos, lo, hi)
         self._target_rot = geometry.gripper_rotation(a[3] * math.pi, a[4] * math.pi / 2, a[5] * math.pi)
         self._fingers = (a[6] + 1.0) / 2.0
         d.ctrl[s.arm_actuators] = self.ik.solve(d.qpos[s.arm_qpos], self._target_pos, self._target_rot)
         d.ctrl[s.finger_actuator] = self._fingers * FINGER_RANGE
-        mujoco.mj_step(s.model, d, nstep=self.config.substeps)
+        mujoco.mj_step(s.model, d, nstep=self.config.control.substeps)
         self._steps += 1
         if self._blowup is None:
             self._blowup = self._check_blowup()
@@ -486,7 +490,8 @@ class TransportEnv(gym.Env):
         blowup = self._blowup is not None
         fraction = float(obs["achieved_goal"][0])
         success = fraction >= self.config.success_fraction and not blowup
-        info = {"is_success": float(success), "on_plate": fraction, "blowup": blowup}
+        distance = float(np.linalg.norm(d.xipos[s.item_body] - self._goal))
+        info = {"is_success": float(success), "on_plate": fraction, "distance": distance, "blowup": blowup}
         if blowup:
             info["blowup_reason"] = self._blowup
         reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
