@@ -18,8 +18,21 @@ from vbes.behaviors.base import BehaviorSpec, build_library, make_behavior
 from vbes.behaviors.library import library_spec
 from vbes.behaviors.runner import run_episode
 from vbes.config import ConfigError
-from vbes.objects.containers import ContainerShape, Contents, TransportItem, container_model, fill_positions
+from vbes.objects.containers import (
+    ContainerShape,
+    Contents,
+    TransportItem,
+    capacity,
+    container_model,
+    fill_positions,
+    lattice,
+)
 from vbes.objects.model import primitive_object
+from vbes.objects.transport_items import (
+    TransportCatalogueConfig,
+    build_transport_catalogue,
+    transport_catalogue_config,
+)
 from vbes.sim.panda import FINGER_RANGE, HOME_QPOS, PandaConfig, PandaIK
 from vbes.sim.transport import (
     TransportEnv,
@@ -237,3 +250,37 @@ def test_library_place_moves_a_block_and_pour_empties_a_cup_but_place_does_not()
     assert poured.success and env.on_plate() >= 0.5
     set_down = run_episode(env, lib["place-right-e00"], seed=0, options={"item": 1, **pose})
     assert not set_down.success and env.on_plate() < 0.1
+
+
+def test_transport_catalogue_has_the_paper_counts_split_by_item() -> None:
+    cat = build_transport_catalogue(transport_catalogue_config("transport-small"))
+    kinds = [item.kind for item in cat.items.values()]
+    assert (kinds.count("rigid"), kinds.count("granular"), kinds.count("liquid")) == (20, 20, 12)
+    test = [cat.items[n].kind for n, s in cat.split.items() if s == "test"]
+    assert (test.count("rigid"), test.count("granular"), test.count("liquid")) == (5, 5, 4)
+    assert len(cat.split_items("train")) == 38 and not cat.rejected
+    # the test items are of as many families / container kinds as there are test items
+    assert len({cat.items[n].model.category for n, s in cat.split.items() if s == "test" and "rigid" in n}) <= 5
+    for split in ("train", "test"):
+        assert {cat.split[c.item] for c in cat.configurations[split]} == {split}
+    assert len(cat.configurations["train"]) == 76 and len(cat.configurations["test"]) == 28
+    for item in cat.items.values():
+        item.validate()  # every fill fits its container
+        if item.kind == "rigid":
+            assert min(item.model.extents[:2]) <= 0.07 + 1e-9  # the narrow side fits the grip
+    again = build_transport_catalogue(transport_catalogue_config("transport-small"))
+    assert [c.item for c in again.configurations["test"]] == [c.item for c in cat.configurations["test"]]
+    with pytest.raises(ConfigError, match=r"catalogue 'transport-huge': not a transport preset"):
+        transport_catalogue_config("transport-huge")
+    with pytest.raises(ConfigError, match=r"catalogue.test_liquid: expected a count in 0..11"):
+        TransportCatalogueConfig(test_liquid=12).validate()
+
+
+def test_capacity_is_the_lattice_below_the_rim() -> None:
+    """Counted by hand: a straight 3 cm jar, 5 mm walls, 5 mm particles on a 10.5 mm lattice: each
+    layer holds the 3 x 3 grid (the corners are 14.8 mm out, inside the 19.75 mm clear radius),
+    and layers at z = 10.25, 20.75, 31.25 and 41.75 mm fit under the 50 mm rim."""
+    shape = ContainerShape(bottom_radius=0.03, top_radius=0.03, height=0.05, wall=0.005)
+    assert capacity(shape, 0.005) == 36
+    points = lattice(shape, 0.005)
+    assert np.allclose(sorted(set(np.round(points[:, 2], 5))), [0.01025, 0.02075, 0.03125, 0.04175])

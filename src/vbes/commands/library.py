@@ -73,7 +73,9 @@ def _cmd_library_mirror_check(args: argparse.Namespace) -> int:
 def _library_run_options(parser: argparse.ArgumentParser, library_help: str) -> None:
     """LIBRARY, --catalogue, --split and --workers of the commands that run a library's episodes."""
     parser.add_argument("library", help=library_help)
-    catalogue_help = "object catalogue preset or JSON (default: grasp-small)"
+    catalogue_help = (
+        "object catalogue preset or JSON (default: grasp-small; the transport task: transport-tiny, -small, -paper)"
+    )
     parser.add_argument("--catalogue", default="grasp-small", help=catalogue_help)
     parser.add_argument("--split", choices=["train", "test"], default="train", help="configurations to use")
     parser.add_argument("--workers", type=int, default=2, help="processes (default: 2)")
@@ -234,7 +236,7 @@ def _add_evaluate(lib_sub: argparse._SubParsersAction) -> None:
         "success.csv, summary.json (rates with 95% intervals, oracle, best single, best per "
         "category) and heatmap.png (behavior x category) under --out.",
     )
-    _library_run_options(ev, "built-in library (grasp-30, push-scripted) or JSON spec")
+    _library_run_options(ev, "built-in library (grasp-30, push-scripted, push-zoo, transport-26) or JSON spec")
     ev.add_argument("--seeds", type=int, default=1, help="episodes per configuration and behavior (default: 1)")
     ev.add_argument("--max-configurations", type=int, default=None, help="use only the first N configurations")
     ev.add_argument("--out", default="runs/library", help="output folder (default: runs/library)")

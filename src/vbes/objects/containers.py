@@ -114,27 +114,36 @@ class Contents:
         require(self.mass > 0, f"{field}.mass", "a positive mass", self.mass)
 
 
-def fill_positions(shape: ContainerShape, contents: Contents, field: str = "contents") -> np.ndarray:
-    """``contents.count`` particle centres (N x 3, container frame) on a square lattice, layer by
-    layer from the base up; a ConfigError naming ``field`` if they do not fit below the rim."""
-    contents.validate(field)
-    r, step = contents.radius, 2 * contents.radius * FILL_SPACING
-    z = shape.wall + r * FILL_SPACING
+def lattice(shape: ContainerShape, radius: float) -> np.ndarray:
+    """Every particle centre of a full container (N x 3, its frame): a square lattice, layer by
+    layer from the base up, each particle clear of the wall and below the rim."""
+    step = 2 * radius * FILL_SPACING
+    z = shape.wall + radius * FILL_SPACING
     points: list[tuple[float, float, float]] = []
-    while len(points) < contents.count:
-        if z + r > shape.height:
-            raise ConfigError(
-                f"{field}.count: {contents.count} particles of radius {r} m do not fit in the "
-                f"{shape.kind} (room for {len(points)} below its rim)"
-            )
-        inner = shape.inner_radius(z - r) - r * FILL_SPACING
+    while z + radius <= shape.height:
+        inner = shape.inner_radius(z - radius) - radius * FILL_SPACING
         ticks = np.arange(-math.floor(inner / step), math.floor(inner / step) + 1) * step
-        for x in ticks:
-            for y in ticks:
-                if x * x + y * y <= inner * inner and len(points) < contents.count:
-                    points.append((float(x), float(y), z))
+        points += [(float(x), float(y), z) for x in ticks for y in ticks if x * x + y * y <= inner * inner]
         z += step
-    return np.asarray(points)
+    return np.asarray(points).reshape(-1, 3)
+
+
+def capacity(shape: ContainerShape, radius: float) -> int:
+    """How many particles of ``radius`` fit below the rim."""
+    return len(lattice(shape, radius))
+
+
+def fill_positions(shape: ContainerShape, contents: Contents, field: str = "contents") -> np.ndarray:
+    """The first ``contents.count`` positions of :func:`lattice` (the bottom layers first); a
+    ConfigError naming ``field`` if they do not fit below the rim."""
+    contents.validate(field)
+    points = lattice(shape, contents.radius)
+    if contents.count > len(points):
+        raise ConfigError(
+            f"{field}.count: {contents.count} particles of radius {contents.radius} m do not fit in the "
+            f"{shape.kind} (room for {len(points)} below its rim)"
+        )
+    return points[: contents.count]
 
 
 @dataclass(frozen=True)

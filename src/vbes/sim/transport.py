@@ -434,10 +434,12 @@ class TransportEnv(gym.Env):
         elif isinstance(item, int):
             item = self.items[item]
         pose = options.pop("pose", None)
+        yaw = options.pop("yaw", None)
         if options:
-            raise ConfigError(f"reset options: unknown key {next(iter(options))!r} (expected item, pose)")
+            raise ConfigError(f"reset options: unknown key {next(iter(options))!r} (expected item, pose, yaw)")
         self._load(item)
-        x, y, yaw = pose if pose is not None else self.sample_pose(item, rng)
+        x, y, drawn = pose if pose is not None else self.sample_pose(item, rng)
+        yaw = drawn if yaw is None else float(yaw)
         s, m, d = self.scene, self.scene.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[s.arm_qpos] = self.ik.solve(HOME_QPOS, self._home, self._home_rot())

@@ -160,6 +160,42 @@ def _evaluate_chunk(
     return rows
 
 
+def _evaluate_transport_chunk(
+    spec_dict: dict[str, Any], catalogue_name: str, split: str, jobs: list[tuple[int, int]]
+) -> list[dict[str, Any]]:
+    """:func:`_evaluate_chunk` for the transport task: its catalogue's items, each configuration's
+    yaw, the start position drawn by the env from the episode seed."""
+    from vbes.behaviors.runner import run_episode
+    from vbes.config import from_dict
+    from vbes.objects.transport_items import build_transport_catalogue, transport_catalogue_config
+    from vbes.sim.settle import SettleCheck
+
+    one_thread()
+    library = build_library(from_dict(LibrarySpec, spec_dict))
+    catalogue = build_transport_catalogue(transport_catalogue_config(catalogue_name), SettleCheck())
+    confs = catalogue.configurations[split]
+    env = _task_env("transport")
+    rows = []
+    for ci, k in jobs:
+        conf = confs[ci]
+        item = catalogue.items[conf.item]
+        seed = 100_000 * k + conf.seed % 100_000
+        options = {"item": item, "yaw": conf.yaw}
+        row: dict[str, Any] = {
+            "configuration": ci,
+            "object": conf.item,
+            "category": f"{item.kind}/{item.model.category}",
+            "kind": item.kind,
+            "yaw": conf.yaw,
+            "seed": seed,
+        }
+        for behavior in library:
+            row[behavior.name] = int(run_episode(env, behavior, seed, options).success)
+        rows.append(row)
+    env.close()
+    return rows
+
+
 def evaluate_library(
     spec: LibrarySpec,
     catalogue_name: str,
@@ -178,8 +214,16 @@ def evaluate_library(
     names = [b.name for b in build_library(spec)]  # validates the spec before any work starts
     if split not in ("train", "test"):
         raise ConfigError(f"split: expected train or test, got {split!r}")
-    catalogue = build_catalogue(catalogue_config(catalogue_name), validator=SettleCheck(), workers=workers)
-    confs = catalogue.configurations[split]  # type: ignore[index]
+    chunk_fn = _evaluate_chunk
+    if spec.task == "transport":
+        from vbes.objects.transport_items import build_transport_catalogue, transport_catalogue_config
+
+        chunk_fn = _evaluate_transport_chunk
+        transport = build_transport_catalogue(transport_catalogue_config(catalogue_name), SettleCheck())
+        confs: list[Any] = transport.configurations[split]
+    else:
+        catalogue = build_catalogue(catalogue_config(catalogue_name), validator=SettleCheck(), workers=workers)
+        confs = catalogue.configurations[split]  # type: ignore[index]
     indices = list(range(len(confs)))
     if subset is not None:
         from vbes.workflows.push_training import in_subset
@@ -196,11 +240,11 @@ def evaluate_library(
     bar = tqdm(total=len(jobs), desc=f"evaluate {spec.name}", unit="episode-set", disable=not progress)
     if workers <= 1:
         for chunk in chunks:
-            rows += _evaluate_chunk(spec_dict, catalogue_name, split, chunk)
+            rows += chunk_fn(spec_dict, catalogue_name, split, chunk)
             bar.update(len(chunk))
     else:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:  # no fork
-            futures = [pool.submit(_evaluate_chunk, spec_dict, catalogue_name, split, c) for c in chunks]
+            futures = [pool.submit(chunk_fn, spec_dict, catalogue_name, split, c) for c in chunks]
             for fut, chunk in zip(futures, chunks, strict=True):
                 rows += fut.result()
                 bar.update(len(chunk))
