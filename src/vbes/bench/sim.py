@@ -1,4 +1,5 @@
-"""``vbes bench sim``: env step and 3-view RGB-D observation cost against bare MuJoCo."""
+"""``vbes bench sim``: env step and 3-view RGB-D observation cost against bare MuJoCo (for the
+transport task, on its default cup of grains: the step includes the Panda's IK)."""
 
 from __future__ import annotations
 
@@ -16,8 +17,12 @@ from vbes.sim import ENV_IDS
 def bench_sim(task: str = "push", steps: int = 200, renders: int = 30, rounds: int = 5) -> list[Comparison]:
     """Measure env control steps and multi-view observations against bare MuJoCo calls on
     the same compiled model, and the Python time of a step alone."""
-    env = gym.make(ENV_IDS[task], task={"max_episode_steps": 10**9})
-    env.reset(seed=0)
+    if task == "transport":  # a cup of grains: the particles are what the task's physics costs
+        env = gym.make(ENV_IDS[task], max_episode_steps=10**9)
+        env.reset(seed=0, options={"item": 1})
+    else:
+        env = gym.make(ENV_IDS[task], task={"max_episode_steps": 10**9})
+        env.reset(seed=0)
     raw = env.unwrapped
     model = raw.scene.model
     substeps = raw.config.control.substeps

@@ -43,7 +43,9 @@ def add_commands(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
         "against mujoco.Renderer colour + depth calls for the same cameras. Rounds alternate "
         "baseline and vbes; medians are reported.",
     )
-    sim.add_argument("--task", choices=["push", "grasp"], default="push", help="environment (default: push)")
+    sim.add_argument(
+        "--task", choices=["push", "grasp", "transport"], default="push", help="environment (default: push)"
+    )
     sim.add_argument("--steps", type=int, default=200, help="control steps per round (default: 200)")
     sim.add_argument("--renders", type=int, default=30, help="observations per round (default: 30)")
     sim.add_argument("--rounds", type=int, default=5, help="alternating rounds (default: 5)")

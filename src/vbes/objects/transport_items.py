@@ -6,7 +6,8 @@ cans, jars), scaled so that their narrower side fits the Panda's 8 cm grip. Gran
 items are containers (cups, tumblers, jars, small bowls: :mod:`vbes.objects.containers`) whose
 shape, colour and fill count are drawn per item. Items are held out per type, evenly over the
 families and container kinds; a *configuration* is an item with a start yaw and the seed the
-env draws its start position from (the start region belongs to the scene, not the catalogue).
+env draws its start position from (the start region belongs to the scene, not the catalogue);
+configurations take the split's items in turn, round-robin over the three types.
 
 Like :mod:`vbes.objects.catalogue`, a catalogue is fully determined by its config: item ``i`` of a
 type is drawn from the seed ``(seed, crc32(type), i)``, and every item is checked by the
@@ -179,7 +180,9 @@ def build_transport_catalogue(
             split[item.name] = "test" if i in test else "train"
     catalogue = TransportCatalogue(config, items, split, rejected, {})
     for name, count in (("train", config.train_configurations), ("test", config.test_configurations)):
-        pool = [item.name for item in catalogue.split_items(name)]
+        by_kind = [[i.name for i in catalogue.split_items(name) if i.kind == kind] for kind in KINDS]
+        # round-robin over the types, so that any first N configurations mix them evenly
+        pool = [names[j] for j in range(max(map(len, by_kind), default=0)) for names in by_kind if j < len(names)]
         rng = np.random.default_rng([config.seed, zlib.crc32(name.encode())])
         catalogue.configurations[name] = [
             TransportConfiguration(pool[i % len(pool)], float(rng.uniform(-math.pi, math.pi)), int(rng.integers(2**31)))
