@@ -243,7 +243,7 @@ def build_transport_scene(config: TransportConfig, item: TransportItem, rig: Cam
             quat=geometry.opencv_to_mujoco_quat(cam.world_T_cam),
             fovy=cam.fovy_deg,
         )
-    eye = geometry.orbit_eye(sc.workspace_center, 0.0, 45.0, 1.3)
+    eye = geometry.orbit_eye(sc.workspace_center, 20.0, 40.0, 0.85)
     overview = geometry.look_at(eye, sc.workspace_center)
     world.add_camera(name="overview", pos=eye, quat=geometry.opencv_to_mujoco_quat(overview), fovy=50.0)
     return _index(spec.compile(), item, rig)
