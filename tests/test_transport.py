@@ -18,6 +18,9 @@ from vbes.behaviors.base import BehaviorSpec, build_library, make_behavior
 from vbes.behaviors.library import library_spec
 from vbes.behaviors.runner import run_episode
 from vbes.config import ConfigError
+from vbes.data.collect import collect
+from vbes.data.plan import CollectConfig, resolve
+from vbes.data.store import SceneStore
 from vbes.objects.containers import (
     ContainerShape,
     Contents,
@@ -262,14 +265,14 @@ def test_transport_catalogue_has_the_paper_counts_split_by_item() -> None:
     # the test items are of as many families / container kinds as there are test items
     assert len({cat.items[n].model.category for n, s in cat.split.items() if s == "test" and "rigid" in n}) <= 5
     for split in ("train", "test"):
-        assert {cat.split[c.item] for c in cat.configurations[split]} == {split}
+        assert {cat.split[c.object] for c in cat.configurations[split]} == {split}
     assert len(cat.configurations["train"]) == 76 and len(cat.configurations["test"]) == 28
     for item in cat.items.values():
         item.validate()  # every fill fits its container
         if item.kind == "rigid":
             assert min(item.model.extents[:2]) <= 0.07 + 1e-9  # the narrow side fits the grip
     again = build_transport_catalogue(transport_catalogue_config("transport-small"))
-    assert [c.item for c in again.configurations["test"]] == [c.item for c in cat.configurations["test"]]
+    assert [c.object for c in again.configurations["test"]] == [c.object for c in cat.configurations["test"]]
     with pytest.raises(ConfigError, match=r"catalogue 'transport-huge': not a transport preset"):
         transport_catalogue_config("transport-huge")
     with pytest.raises(ConfigError, match=r"catalogue.test_liquid: expected a count in 0..11"):
@@ -284,3 +287,39 @@ def test_capacity_is_the_lattice_below_the_rim() -> None:
     assert capacity(shape, 0.005) == 36
     points = lattice(shape, 0.005)
     assert np.allclose(sorted(set(np.round(points[:, 2], 5))), [0.01025, 0.02075, 0.03125, 0.04175])
+
+
+def test_collection_on_transport_records_what_the_behaviors_do(tmp_path) -> None:
+    """A transport store (its first configuration: a rigid item; two behaviors) holds the four
+    rig views and, per trial, the outcome the same behavior has run alone from the same start."""
+    config = CollectConfig(
+        catalogue="transport-tiny", library="transport-26", split="train", behaviors_per_scene=2, max_configurations=1
+    )
+    out = tmp_path / "store"
+    report = collect(config, out, workers=1, progress=False)
+    assert (report.new_scenes, report.new_trials) == (1, 2)
+    store = SceneStore.open(out)
+    assert store.header["collect"]["task"] == "transport" and store.header["catalogue"]["kind"] == "transport"
+    assert store.read("scenes/rgb", [0]).shape == (1, 4, 128, 128, 3)
+    resolved = resolve(config)
+    scene = resolved.plan[0]
+    env = TransportEnv()
+    lib = build_library(library_spec("transport-26"))
+    conf = resolved.catalogue.configurations["train"][0]
+    options = resolved.catalogue.reset_options(conf, np.asarray(scene.xy))
+    trials = zip(scene.behaviors, scene.trial_seeds, strict=True)
+    alone = [run_episode(env, lib[b], seed, options).success for b, seed in trials]
+    assert store.read("trials/success", [0])[0].tolist() == [int(s) for s in alone]
+    assert np.allclose(store.read("scenes/box_center", [0])[0][:2], scene.xy, atol=0.02)
+
+
+def test_a_start_overlapping_the_plate_is_moved_off_it() -> None:
+    env = TransportEnv()
+    item = env.items[1]
+    sc = env.config.scene
+    plate = sc.plate_center
+    radius = float(np.max(np.linalg.norm(item.model.hull_vertices[:, :2], axis=1)))
+    x, y = env.off_plate(item, (float(plate[0]) + 0.03, float(plate[1]) - 0.08))
+    assert x == pytest.approx(float(plate[0]) + 0.03)
+    assert math.hypot(x - plate[0], y - plate[1]) == pytest.approx(sc.plate_radius + radius + 0.01)
+    assert env.off_plate(item, (0.5, -0.2)) == (0.5, -0.2)  # far from the plate: unchanged

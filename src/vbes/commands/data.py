@@ -21,7 +21,7 @@ COLLECT_FLAGS = ConfigFlags(
     [
         "catalogue",
         "library",
-        Flag("task", choices=("grasp", "push")),
+        Flag("task", choices=("grasp", "push", "transport")),
         "split",
         "scenes_per_configuration",
         "trials_per_behavior",

@@ -89,14 +89,23 @@ class SceneWorker:
         from vbes.behaviors.base import LibrarySpec, build_library
         from vbes.behaviors.runner import one_thread
         from vbes.objects.catalogue import CatalogueConfig, build_catalogue
+        from vbes.objects.transport_items import (
+            TransportCatalogueConfig,
+            build_transport_catalogue,
+            is_transport_config,
+        )
         from vbes.sim.settle import SettleCheck
 
         if worker_process:
             one_thread()
         self.job = job
-        self.catalogue = build_catalogue(
-            from_dict(CatalogueConfig, job.catalogue, "catalogue"), validator=SettleCheck(), workers=1
-        )
+        self.catalogue: Any
+        if is_transport_config(job.catalogue):
+            config = from_dict(TransportCatalogueConfig, job.catalogue, "catalogue")
+            self.catalogue = build_transport_catalogue(config, SettleCheck())
+        else:
+            config = from_dict(CatalogueConfig, job.catalogue, "catalogue")
+            self.catalogue = build_catalogue(config, validator=SettleCheck(), workers=1)
         self.behaviors = build_library(from_dict(LibrarySpec, job.library, "library"))
         self.env = make_env(job.task, job.env)
         self._encoder: Any = None
@@ -133,10 +142,17 @@ class SceneWorker:
     def reset(self, scene: dict[str, Any]) -> dict[str, Any]:
         """Reset the env to the scene's settled state; the reset options that give it."""
         from vbes.objects.catalogue import Configuration
+        from vbes.objects.transport_items import TransportCatalogue, TransportConfiguration
 
-        conf = Configuration(scene["object"], scene["scale"], scene["yaw"], scene["pose"])
-        obj, tilt = self.catalogue.instantiate(conf)
-        options = {"object": obj, "object_tilt": tilt, "object_yaw": conf.yaw, "object_xy": np.asarray(scene["xy"])}
+        options: dict[str, Any]
+        if isinstance(self.catalogue, TransportCatalogue):
+            transport = TransportConfiguration(scene["object"], scene["yaw"], scene["seed"])
+            options = self.catalogue.reset_options(transport, np.asarray(scene["xy"]))
+        else:
+            conf = Configuration(scene["object"], scene["scale"], scene["yaw"], scene["pose"])
+            obj, tilt = self.catalogue.instantiate(conf)
+            xy = np.asarray(scene["xy"])
+            options = {"object": obj, "object_tilt": tilt, "object_yaw": conf.yaw, "object_xy": xy}
         self.env.reset(seed=scene["seed"], options=options)
         return options
 

@@ -22,6 +22,7 @@ from vbes.behaviors.base import LibrarySpec, build_library, check_tasks
 from vbes.config import ConfigError, from_dict, require, to_dict
 from vbes.data.schema import SPLITS
 from vbes.objects.catalogue import Catalogue, CatalogueConfig
+from vbes.objects.transport_items import TransportCatalogue, TransportCatalogueConfig
 
 
 @dataclass
@@ -33,7 +34,7 @@ class CollectConfig:
     library: str = "grasp-30"
     """Built-in library name or saved library spec (JSON)."""
     task: str | None = None
-    """The task env, grasp or push (None: the library's task)."""
+    """The task env, grasp, push or transport (None: the library's task)."""
     split: Literal["train", "test", "all"] = "train"
     """The configurations of this catalogue split (all: of both)."""
     behaviors_per_scene: int | None = 5
@@ -90,8 +91,8 @@ class Resolved:
     """A collection config with everything it names loaded and checked."""
 
     config: CollectConfig
-    catalogue_config: CatalogueConfig
-    catalogue: Catalogue
+    catalogue_config: CatalogueConfig | TransportCatalogueConfig
+    catalogue: Catalogue | TransportCatalogue
     library: LibrarySpec
     env: dict[str, Any]
     """The resolved EnvConfig as a plain dict."""
@@ -196,8 +197,14 @@ def resolve(config: CollectConfig, workers: int | None = 1) -> Resolved:
     task = config.task or spec.task
     require(spec.task in (task, "any"), "task", f"the library's task {spec.task!r}", task)
     config.task = task
-    cat_config = catalogue_config(config.catalogue)
-    catalogue = build_catalogue(cat_config, validator=SettleCheck(), workers=workers)
+    if task == "transport":
+        from vbes.objects.transport_items import build_transport_catalogue, transport_catalogue_config
+
+        cat_config: Any = transport_catalogue_config(config.catalogue)
+        catalogue: Any = build_transport_catalogue(cat_config, SettleCheck())
+    else:
+        cat_config = catalogue_config(config.catalogue)
+        catalogue = build_catalogue(cat_config, validator=SettleCheck(), workers=workers)
     env = make_env(task, config.env)
     try:
         raw = env.unwrapped
@@ -205,8 +212,12 @@ def resolve(config: CollectConfig, workers: int | None = 1) -> Resolved:
         cameras = raw.rig.cameras
         sizes = {(c.height, c.width) for c in cameras}
         require(len(sizes) == 1, "env.cameras", "cameras of one image size", sorted(sizes))
-        table = raw.config.scene.table_top_center[:2]
-        area = np.asarray(raw.config.task.object_area, dtype=np.float64)
+        if task == "transport":  # items start in the region (the env moves them off the plate)
+            table = raw.config.scene.region_center[:2]
+            area = np.asarray(raw.config.scene.region_size, dtype=np.float64)
+        else:
+            table = raw.config.scene.table_top_center[:2]
+            area = np.asarray(raw.config.task.object_area, dtype=np.float64)
     finally:
         env.close()
     plan = make_plan(config, catalogue, len(spec.behaviors), table, area)

@@ -150,8 +150,10 @@ def _with_new_defaults(key: str, section: Any) -> Any:
     if key != "catalogue" or not isinstance(section, dict):
         return section
     from vbes.objects.catalogue import CatalogueConfig
+    from vbes.objects.transport_items import TransportCatalogueConfig, is_transport_config
 
-    return {**to_dict(CatalogueConfig()), **section}
+    defaults = TransportCatalogueConfig() if is_transport_config(section) else CatalogueConfig()
+    return {**to_dict(defaults), **section}
 
 
 def _summary(section: Any) -> Any:

@@ -49,6 +49,8 @@ class TransportCatalogueConfig:
     """A named transport item set with its split and configurations (see the module docstring)."""
 
     name: str = "transport-small"
+    kind: Literal["transport"] = "transport"
+    """Tells a transport catalogue's config from an object catalogue's where both are read."""
     rigid: int = 20
     granular: int = 20
     liquid: int = 12
@@ -99,11 +101,14 @@ class TransportCatalogueConfig:
 
 @dataclass(frozen=True)
 class TransportConfiguration:
-    """An item, its start yaw (radians) and the seed of its start position."""
+    """An item (``object``: the name collection and evaluation read), its start yaw (radians)
+    and the seed of its start position; items are neither scaled nor tilted per configuration."""
 
-    item: str
+    object: str
     yaw: float
     seed: int
+    scale: float = 1.0
+    pose: str = "upright"
 
 
 @dataclass
@@ -116,6 +121,19 @@ class TransportCatalogue:
 
     def split_items(self, split: str) -> list[TransportItem]:
         return [item for name, item in self.items.items() if self.split[name] == split]
+
+    @property
+    def category_of(self) -> dict[str, str]:
+        """Each item's category: its type and family or container kind (``granular/cup``)."""
+        return {name: f"{item.kind}/{item.model.category}" for name, item in self.items.items()}
+
+    def reset_options(self, conf: TransportConfiguration, xy: np.ndarray | None = None) -> dict[str, object]:
+        """The transport env's reset options for a configuration (start position ``xy``, or
+        drawn by the env from the episode seed)."""
+        options: dict[str, object] = {"item": self.items[conf.object], "yaw": conf.yaw}
+        if xy is not None:
+            options["xy"] = np.asarray(xy, dtype=np.float64)
+        return options
 
 
 def _rng(seed: int, kind: str, index: int) -> np.random.Generator:
@@ -219,3 +237,8 @@ def transport_catalogue_config(name: str) -> TransportCatalogueConfig:
     if name not in PRESETS:
         raise ConfigError(f"catalogue {name!r}: not a transport preset ({', '.join(PRESETS)})")
     return dataclasses.replace(TransportCatalogueConfig(name=name), **PRESETS[name])  # type: ignore[arg-type]
+
+
+def is_transport_config(config: dict[str, object]) -> bool:
+    """Whether a catalogue config read from a file or store header is a transport one."""
+    return config.get("kind") == "transport"

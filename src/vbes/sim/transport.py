@@ -416,13 +416,20 @@ class TransportEnv(gym.Env):
     def sample_pose(self, item: TransportItem, rng: np.random.Generator) -> tuple[float, float, float]:
         """An item pose (x, y, yaw) in the start region whose footprint stays off the plate."""
         sc = self.config.scene
+        x, y = sc.region_center[:2] + (rng.uniform(-0.5, 0.5, 2) * sc.region_size)
+        return (*self.off_plate(item, (float(x), float(y))), float(rng.uniform(-math.pi, math.pi)))
+
+    def off_plate(self, item: TransportItem, xy: tuple[float, float]) -> tuple[float, float]:
+        """``xy``, moved right (-y) just as far as the item's footprint needs to clear the plate's
+        rim by 1 cm (the region's left edge meets the rim, so a wide item there would overlap it)."""
+        sc = self.config.scene
         radius = float(np.max(np.linalg.norm(item.model.hull_vertices[:, :2], axis=1)))
-        plate = sc.plate_center[:2]
-        for _ in range(100):
-            x, y = sc.region_center[:2] + (rng.uniform(-0.5, 0.5, 2) * sc.region_size)
-            if np.hypot(x - plate[0], y - plate[1]) > sc.plate_radius + radius + 0.01:
-                return float(x), float(y), float(rng.uniform(-math.pi, math.pi))
-        raise ConfigError(f"items[{item.name}]: too wide to start in the region off the plate")
+        clear = sc.plate_radius + radius + 0.01
+        x, y = xy
+        dx, dy = x - sc.plate_center[0], y - sc.plate_center[1]
+        if math.hypot(dx, dy) < clear:
+            y = sc.plate_center[1] - math.sqrt(max(clear**2 - dx**2, 0.0))
+        return x, y
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -435,10 +442,13 @@ class TransportEnv(gym.Env):
             item = self.items[item]
         pose = options.pop("pose", None)
         yaw = options.pop("yaw", None)
+        at = options.pop("xy", None)
         if options:
-            raise ConfigError(f"reset options: unknown key {next(iter(options))!r} (expected item, pose, yaw)")
+            raise ConfigError(f"reset options: unknown key {next(iter(options))!r} (expected item, pose, yaw, xy)")
         self._load(item)
         x, y, drawn = pose if pose is not None else self.sample_pose(item, rng)
+        if at is not None:
+            x, y = self.off_plate(item, (float(at[0]), float(at[1])))
         yaw = drawn if yaw is None else float(yaw)
         s, m, d = self.scene, self.scene.model, self.data
         mujoco.mj_resetData(m, d)
@@ -612,12 +622,22 @@ class TransportEnv(gym.Env):
             self._renderer = MultiViewRenderer(self.scene.model)
         return self._renderer
 
-    def render_views(self) -> list[View]:
-        """This episode's drawn RGB-D views (calibrated: K and world_T_cam of each)."""
+    def render_views(self, camera_ids: list[int] | None = None, segmentation: bool = False) -> list[View]:
+        """This episode's drawn RGB-D views, or the given rig cameras' (calibrated: K and
+        world_T_cam of each). Segmentation masks are not rendered for this task."""
         s, d = self.scene, self.data
         if s is None or d is None:
             raise RuntimeError("render_views() called before reset()")
-        pairs = [(int(s.rig_cameras[i]), cam) for i, cam in self._episode_views]
+        if segmentation:
+            raise ConfigError("cameras.segmentation: the transport env renders no object masks")
+        if camera_ids is None:
+            cams = self._episode_views
+        else:
+            cams = [(i, self.rig.cameras[i]) for i in camera_ids]
+            for i, cam in cams:
+                s.model.cam_pos[s.rig_cameras[i]] = cam.world_T_cam[:3, 3]
+                s.model.cam_quat[s.rig_cameras[i]] = geometry.opencv_to_mujoco_quat(cam.world_T_cam)
+        pairs = [(int(s.rig_cameras[i]), cam) for i, cam in cams]
         return self.renderer.render(d, pairs, lamp=self.rig.cameras[0])
 
     def render(self) -> np.ndarray | None:

@@ -178,12 +178,12 @@ def _evaluate_transport_chunk(
     rows = []
     for ci, k in jobs:
         conf = confs[ci]
-        item = catalogue.items[conf.item]
+        item = catalogue.items[conf.object]
         seed = 100_000 * k + conf.seed % 100_000
-        options = {"item": item, "yaw": conf.yaw}
+        options = catalogue.reset_options(conf)
         row: dict[str, Any] = {
             "configuration": ci,
-            "object": conf.item,
+            "object": conf.object,
             "category": f"{item.kind}/{item.model.category}",
             "kind": item.kind,
             "yaw": conf.yaw,
