@@ -44,6 +44,7 @@ from vbes.sim.transport import (
     points_on_plate,
     transport_action,
 )
+from vbes.workflows.transport_fidelity import FidelityResult, fine_item
 
 BASE = np.array([0.0, 0.0, 0.4])
 
@@ -323,3 +324,22 @@ def test_a_start_overlapping_the_plate_is_moved_off_it() -> None:
     assert x == pytest.approx(float(plate[0]) + 0.03)
     assert math.hypot(x - plate[0], y - plate[1]) == pytest.approx(sc.plate_radius + radius + 0.01)
     assert env.off_plate(item, (0.5, -0.2)) == (0.5, -0.2)  # far from the plate: unchanged
+
+
+def test_fine_fill_keeps_volume_and_mass_and_the_summary_counts() -> None:
+    cup = ContainerShape()
+    item = TransportItem("c", "liquid", container_model(cup), cup, Contents("liquid", 50, radius=0.0045, mass=0.0006))
+    fine = fine_item(item, 1000)
+    c, f = item.contents, fine.contents
+    assert f.count == 1000 and f.kind == "liquid"
+    assert f.count * f.radius**3 == pytest.approx(c.count * c.radius**3)
+    assert f.count * f.mass == pytest.approx(c.count * c.mass)
+    fine.validate()  # the fine fill fits the same cup
+    with pytest.raises(ConfigError, match="a rigid item has no particles"):
+        fine_item(TransportItem("b", "rigid", primitive_object("box", (0.05, 0.05, 0.05))), 1000)
+    rows = [{"coarse": a, "fine": b} for a, b in ((1, 1), (0, 0), (0, 0), (1, 0))]
+    summary = FidelityResult(rows, 2.0, 10.0).summary()
+    assert summary["agreement"]["successes"] == 3 and summary["agreement"]["n"] == 4
+    assert summary["agreement_where_either_succeeded"]["successes"] == 1
+    assert summary["agreement_where_either_succeeded"]["n"] == 2
+    assert summary["time_ratio"] == 5.0

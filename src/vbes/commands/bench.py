@@ -30,8 +30,30 @@ def _cmd_bench_push_training(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_transport_fidelity(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from vbes.files import atomic_write_bytes
+    from vbes.workflows.transport_fidelity import transport_fidelity
+
+    result = transport_fidelity(args.catalogue, args.trials, args.fine_count, args.seed)
+    summary = result.summary()
+    a, e = summary["agreement"], summary["agreement_where_either_succeeded"]
+    print(
+        f"{summary['trials']} trials: outcomes agree {a['rate']:.3f} [{a['ci95_low']:.3f}, {a['ci95_high']:.3f}]; "
+        f"where either succeeded {e['rate']:.3f} (n={e['n']}); success {summary['coarse_success']['rate']:.3f} "
+        f"coarse vs {summary['fine_success']['rate']:.3f} with {args.fine_count} particles; "
+        f"time {summary['seconds']['coarse']} s vs {summary['seconds']['fine']} s ({summary['time_ratio']}x)"
+    )
+    if args.json:
+        atomic_write_bytes(Path(args.json), json.dumps({"summary": summary, "trials": result.rows}, indent=1).encode())
+    return 0
+
+
 def add_commands(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
-    """Add ``bench`` (``sim``, ``objects``, ``push-training``) to the ``vbes`` subcommands; returns
+    """Add ``bench`` (``sim``, ``objects``, ``push-training``, ``transport-fidelity``) to the ``vbes``
+    subcommands; returns
     the group's subparsers for the benchmarks of other groups."""
     bench = sub.add_parser("bench", help="benchmarks against baselines measured in the same run")
     bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
@@ -69,4 +91,18 @@ def add_commands(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     bpt.add_argument("--steps", type=int, default=3000, help="env steps per configuration (default: 3000)")
     bpt.add_argument("--catalogue", default="push-small", help="object catalogue (default: push-small)")
     bpt.set_defaults(func=_cmd_bench_push_training)
+    btf = bench_sub.add_parser(
+        "transport-fidelity",
+        help="transport outcomes with the preset's particles vs many more of the same volume",
+        description="Sample (granular or liquid configuration, pour behavior) trials; run each with the "
+        "catalogue's particles and with --fine-count particles of the same total volume and mass. Prints "
+        "the outcome agreement with its 95%% interval, the agreement where either run succeeded, both "
+        "success rates and both run times.",
+    )
+    btf.add_argument("--catalogue", default="transport-small", help="transport catalogue (default: transport-small)")
+    btf.add_argument("--trials", type=int, default=100, help="sampled trials (default: 100)")
+    btf.add_argument("--fine-count", type=int, default=1000, help="particles of the fine fill (default: 1000)")
+    btf.add_argument("--seed", type=int, default=0, help="seed of the sample (default: 0)")
+    btf.add_argument("--json", help="also write the summary and every trial to this JSON file")
+    btf.set_defaults(func=_cmd_bench_transport_fidelity)
     return bench_sub
