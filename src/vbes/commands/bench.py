@@ -96,7 +96,7 @@ def add_commands(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
         help="transport outcomes with the preset's particles vs many more of the same volume",
         description="Sample (granular or liquid configuration, pour behavior) trials; run each with the "
         "catalogue's particles and with --fine-count particles of the same total volume and mass. Prints "
-        "the outcome agreement with its 95%% interval, the agreement where either run succeeded, both "
+        "the outcome agreement with its 95% interval, the agreement where either run succeeded, both "
         "success rates and both run times.",
     )
     btf.add_argument("--catalogue", default="transport-small", help="transport catalogue (default: transport-small)")
