@@ -36,6 +36,9 @@ from vbes.objects.transport_items import (
     build_transport_catalogue,
     transport_catalogue_config,
 )
+from vbes.selector.config import TrainConfig, preset
+from vbes.selector.items import DataSplits, scene_center
+from vbes.selector.train import place_grid
 from vbes.sim.panda import FINGER_RANGE, HOME_QPOS, PandaConfig, PandaIK
 from vbes.sim.transport import (
     TransportEnv,
@@ -343,3 +346,20 @@ def test_fine_fill_keeps_volume_and_mass_and_the_summary_counts() -> None:
     assert summary["agreement_where_either_succeeded"]["successes"] == 1
     assert summary["agreement_where_either_succeeded"]["n"] == 2
     assert summary["time_ratio"] == 5.0
+
+
+def test_the_selector_grid_moves_to_the_transport_region_unless_set_elsewhere() -> None:
+    header = {"env": {"scene": {"region_center_xy": [0.5, -0.1], "table_height": 0.4}}}
+    center = scene_center(header)
+    assert center == (0.5, -0.1, 0.4)
+    assert scene_center({"env": {"scene": {"table_center_xy": [1.3, 0.75], "table_height": 0.4}}}) == (1.3, 0.75, 0.4)
+    data = DataSplits([], [], ["a"], "lib", scene_center=center)
+    placed = place_grid(preset("tiny"), data)
+    assert tuple(placed.model.table_top_center) == center
+    fetch = DataSplits([], [], ["a"], "lib", scene_center=(1.3, 0.75, 0.4))
+    assert place_grid(preset("tiny"), fetch).model.table_top_center == preset("tiny").model.table_top_center
+    elsewhere = preset("tiny")
+    elsewhere.model.table_top_center = (0.0, 0.0, 0.4)
+    with pytest.raises(ConfigError, match=r"model.table_top_center: \[0.0, 0.0, 0.4\] is not where the data's scenes"):
+        place_grid(elsewhere, data)
+    assert isinstance(placed, TrainConfig)

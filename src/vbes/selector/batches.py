@@ -21,7 +21,7 @@ from torch import Tensor
 
 from vbes import geometry
 from vbes.config import ConfigError
-from vbes.selector.items import DataSplits, SceneSource
+from vbes.selector.items import DataSplits, SceneSource, scene_center
 
 if TYPE_CHECKING:
     pass
@@ -459,7 +459,10 @@ def _datasets(stores: list[Any], split: str | None, views: int, seed: int) -> Sc
 
 def _splits(train: SceneSource, val: SceneSource, first: Any, plans: dict[str, list[str]]) -> DataSplits:
     digest = first.header.get("library_digest")
-    return DataSplits(train, val, list(first.behaviors), first.library.name, first.library, digest, plans)
+    center = scene_center(first.header)
+    return DataSplits(
+        train, val, list(first.behaviors), first.library.name, first.library, digest, plans, scene_center=center
+    )
 
 
 def _plans(stores: list[Any]) -> list[str]:

@@ -44,6 +44,9 @@ class DataSplits:
     use: dict[str, Any] | None = None
     """Which stores trained and which validated, and what the validation scenes are (held-out
     training objects, another store, or test scenes let in by the flag): recorded in summary.json."""
+    scene_center: tuple[float, float, float] | None = None
+    """Where the data's scenes are (their env's table-top centre, or the transport task's start
+    region on its table): the grid belongs around it. None where unknown."""
 
     def __post_init__(self) -> None:
         if self.digest is None and self.spec is not None:
@@ -79,3 +82,12 @@ def views_from_list(views: Sequence[Any], where: str = "views") -> dict[str, np.
         "intrinsics": np.stack([np.asarray(v.K, dtype=np.float32) for v in views]),
         "world_T_cam": np.stack([np.asarray(v.world_T_cam, dtype=np.float32) for v in views]),
     }
+
+
+def scene_center(header: dict[str, Any]) -> tuple[float, float, float] | None:
+    """The scene centre a store's env header describes (see :attr:`DataSplits.scene_center`)."""
+    scene = (header.get("env") or {}).get("scene") or {}
+    xy = scene.get("region_center_xy", scene.get("table_center_xy"))
+    if xy is None or "table_height" not in scene:
+        return None
+    return float(xy[0]), float(xy[1]), float(scene["table_height"])

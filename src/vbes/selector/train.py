@@ -30,6 +30,7 @@ while the others wait; a checkpoint of N processes resumes in any number that di
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -67,7 +68,7 @@ from vbes.selector.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from vbes.selector.config import Mode, TrainConfig
+from vbes.selector.config import Mode, ModelConfig, TrainConfig
 from vbes.selector.model import Outputs, SelectorNet, losses
 from vbes.selector.validate import headline, validate
 
@@ -136,6 +137,22 @@ def _check_data(config: TrainConfig, data: DataSplits) -> None:
         )
     if config.use_labels and len(item["labels"]) != len(data.behaviors):
         raise ConfigError(f"data: scenes have {len(item['labels'])} labels for {len(data.behaviors)} behaviors")
+
+
+def place_grid(config: TrainConfig, data: DataSplits) -> TrainConfig:
+    """``config`` with its grid around the data's scenes: a grid left at its default (the Fetch
+    table's centre) moves to where the data was collected (the transport task's start region);
+    one set elsewhere is a ConfigError, since its crops would miss the objects."""
+    center = data.scene_center
+    have = tuple(float(v) for v in config.model.table_top_center)
+    if center is None or np.allclose(have, center, atol=1e-3):
+        return config
+    if not np.allclose(have, ModelConfig().table_top_center, atol=1e-9):
+        raise ConfigError(
+            f"model.table_top_center: {list(have)} is not where the data's scenes are ({list(center)}); "
+            "leave it out, or set it to that"
+        )
+    return dataclasses.replace(config, model=dataclasses.replace(config.model, table_top_center=center))
 
 
 T = TypeVar("T")
@@ -475,6 +492,7 @@ def train_selector(
     config.validate()
     check_processes(config, distributed.world_size())
     _check_data(config, data)
+    config = place_grid(config, data)
     out, lead = Path(out), distributed.rank() == 0
     if lead:
         out = claim_folder(out, RUN_KIND, recognise=is_selector_run)
