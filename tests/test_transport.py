@@ -17,10 +17,11 @@ from vbes import geometry
 from vbes.behaviors.base import BehaviorSpec, build_library, make_behavior
 from vbes.behaviors.library import library_spec
 from vbes.behaviors.runner import run_episode
-from vbes.config import ConfigError
+from vbes.config import ConfigError, from_dict, to_dict
 from vbes.data.collect import collect
 from vbes.data.plan import CollectConfig, resolve
 from vbes.data.store import SceneStore
+from vbes.evaluation.online import EvalConfig, resolve_rigs, table_center
 from vbes.objects.containers import (
     ContainerShape,
     Contents,
@@ -39,8 +40,10 @@ from vbes.objects.transport_items import (
 from vbes.selector.config import TrainConfig, preset
 from vbes.selector.items import DataSplits, scene_center
 from vbes.selector.train import place_grid
+from vbes.sim.cameras import CameraRig, CameraRigConfig
 from vbes.sim.panda import FINGER_RANGE, HOME_QPOS, PandaConfig, PandaIK
 from vbes.sim.transport import (
+    RIG_VIEWS,
     TransportEnv,
     TransportSceneConfig,
     inside_container,
@@ -363,3 +366,22 @@ def test_the_selector_grid_moves_to_the_transport_region_unless_set_elsewhere() 
     with pytest.raises(ConfigError, match=r"model.table_top_center: \[0.0, 0.0, 0.4\] is not where the data's scenes"):
         place_grid(elsewhere, data)
     assert isinstance(placed, TrainConfig)
+
+
+def test_evaluation_rigs_on_transport_include_an_unseen_one_that_renders() -> None:
+    env = TransportEnv()
+    env_dict = to_dict(env.config)
+    rigs = resolve_rigs(EvalConfig(library="transport-26", catalogue="transport-tiny"), env_dict)
+    assert set(rigs) == {"training", "unseen"}
+    unseen = rigs["unseen"]["views"]
+    assert [v["distance"] for v in unseen] == [1.2] * 4
+    assert [v["azimuth_deg"] - az for v, (az, _) in zip(unseen, RIG_VIEWS, strict=True)] == [25.0] * 4
+    assert np.allclose(table_center(env_dict), env.config.scene.workspace_center)
+    env.reset(seed=0, options={"item": 0})
+    rig = CameraRig(from_dict(CameraRigConfig, rigs["unseen"]), env.config.scene.workspace_center)
+    views = env.render_cameras(rig.cameras[:3])
+    assert [v.rgb.shape for v in views] == [(128, 128, 3)] * 3
+    assert np.allclose(views[0].world_T_cam, rig.cameras[0].world_T_cam)
+    trained = env.render_views(camera_ids=[0])[0]
+    assert not np.array_equal(trained.rgb, views[0].rgb)  # another camera sees another image
+    assert np.allclose(env.render_views(camera_ids=[0])[0].rgb, trained.rgb)  # the slots were restored

@@ -18,7 +18,12 @@ REPORT_KIND = "evaluation report"
 #: The EvalConfig fields ``vbes evaluate`` sets by flag (:mod:`vbes.commands.flags`).
 EVAL_FLAGS = ConfigFlags(
     "vbes.evaluation.online:EvalConfig",
-    ["catalogue", "library", Flag("task", choices=("grasp", "push")), Flag("split", choices=("test", "train"))]
+    [
+        "catalogue",
+        "library",
+        Flag("task", choices=("grasp", "push", "transport")),
+        Flag("split", choices=("test", "train")),
+    ]
     + [Flag("episodes_per_configuration", name="episodes"), "max_configurations", "seed", "views"],
 )
 

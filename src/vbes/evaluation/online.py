@@ -37,7 +37,8 @@ from vbes.data.store import first_difference
 from vbes.files import atomic_write_bytes
 
 #: The training rig (the env's default: 10 azimuths x 3 elevations at 0.5 m) and a rig the
-#: selector never saw: azimuths offset by half a step (18 degrees), 0.6 m away.
+#: selector never saw: azimuths offset by half a step (18 degrees), 0.6 m away (the transport
+#: task's own: :func:`vbes.sim.transport.unseen_rig`).
 TRAINING_RIG: dict[str, Any] = {}
 UNSEEN_RIG: dict[str, Any] = {"azimuths_deg": [float(a) for a in range(18, 360, 36)], "distance": 0.6}
 #: 2: baseline outcomes per rig (a baseline that looks at views can differ between rigs).
@@ -53,7 +54,7 @@ class EvalConfig:
     library: str = "grasp-30"
     """Built-in library name or saved library spec (JSON)."""
     task: str | None = None
-    """grasp or push (None: the library's task)."""
+    """grasp, push or transport (None: the library's task)."""
     split: str = "test"
     """Which objects: test (held out from training, the default) or train."""
     episodes_per_configuration: int = 3
@@ -100,8 +101,18 @@ class EvalConfig:
         )
 
 
+def is_transport_env(env: dict[str, Any]) -> bool:
+    """Whether an env config given as a dict is the transport task's (it has a start region)."""
+    return "region_center_xy" in env.get("scene", {})
+
+
 def table_center(env: dict[str, Any]) -> np.ndarray:
-    """The table-top centre of an EnvConfig given as a dict (rigs orbit it)."""
+    """The point an env config's rigs orbit (given as a dict): the table-top centre, or the
+    transport task's workspace centre."""
+    if is_transport_env(env):
+        from vbes.sim.transport import TransportSceneConfig
+
+        return from_dict(TransportSceneConfig, env["scene"], "env.scene").workspace_center
     from vbes.sim.scene import SceneConfig
 
     return from_dict(SceneConfig, env["scene"], "env.scene").table_top_center
@@ -117,6 +128,10 @@ def resolve_rigs(config: EvalConfig, env: dict[str, Any]) -> dict[str, dict[str,
     require(config.views <= len(base), "evaluate.views", f"at most the env rig's {len(base)} cameras", config.views)
     for name, overrides in config.rigs.items():
         where = f"evaluate.rigs.{name}"
+        if overrides == UNSEEN_RIG and is_transport_env(env):
+            from vbes.sim.transport import unseen_rig
+
+            overrides = unseen_rig()  # the transport rig lists its cameras: turn each of them
         merged = deep_merge(env["cameras"], overrides)
         merged["views_per_episode"] = config.views
         rig = CameraRig(from_dict(CameraRigConfig, merged, where), table, where)

@@ -37,7 +37,7 @@ from vbes import geometry
 from vbes.config import ConfigError, deep_merge, from_dict, require, to_dict
 from vbes.objects.containers import ContainerShape, Contents, TransportItem, container_model, fill_positions
 from vbes.objects.model import primitive_object
-from vbes.sim.cameras import CameraRig, CameraRigConfig, ViewSpec
+from vbes.sim.cameras import Camera, CameraRig, CameraRigConfig, ViewSpec
 from vbes.sim.env import OBS_DIM, AbstractState, ControlConfig
 from vbes.sim.panda import (
     ARM_JOINTS,
@@ -61,13 +61,24 @@ REACH = 0.80
 ABOVE_PLATE = 0.05
 
 
+#: (azimuth, elevation) of the four cameras around the workspace, 1 m from its centre.
+RIG_VIEWS = ((20.0, 50.0), (100.0, 40.0), (260.0, 40.0), (340.0, 55.0))
+
+
 def default_rig() -> CameraRigConfig:
     """Four cameras around the workspace, each seeing all of it; three drawn per episode."""
-    views = tuple(
-        ViewSpec(azimuth_deg=az, elevation_deg=el, distance=1.0, fovy_deg=55.0)
-        for az, el in ((20.0, 50.0), (100.0, 40.0), (260.0, 40.0), (340.0, 55.0))
-    )
+    views = tuple(ViewSpec(azimuth_deg=az, elevation_deg=el, distance=1.0, fovy_deg=55.0) for az, el in RIG_VIEWS)
     return CameraRigConfig(views=views, views_per_episode=3)
+
+
+def unseen_rig() -> dict[str, Any]:
+    """CameraRigConfig fields of four cameras no training scene saw: each turned 25 degrees about
+    the workspace, 12 degrees lower or higher (alternately) and 0.2 m farther."""
+    views = [
+        {"azimuth_deg": az + 25.0, "elevation_deg": el + (-12.0 if i % 2 else 12.0), "distance": 1.2, "fovy_deg": 55.0}
+        for i, (az, el) in enumerate(RIG_VIEWS)
+    ]
+    return {"views": views}
 
 
 @dataclass
@@ -471,6 +482,7 @@ class TransportEnv(gym.Env):
         for i, cam in self._episode_views:
             m.cam_pos[s.rig_cameras[i]] = cam.world_T_cam[:3, 3]
             m.cam_quat[s.rig_cameras[i]] = geometry.opencv_to_mujoco_quat(cam.world_T_cam)
+        mujoco.mj_camlight(m, d)
         obs = self._observation()
         return obs, {"item": item.name, "kind": item.kind, "pose": (x, y, yaw)}
 
@@ -637,8 +649,36 @@ class TransportEnv(gym.Env):
             for i, cam in cams:
                 s.model.cam_pos[s.rig_cameras[i]] = cam.world_T_cam[:3, 3]
                 s.model.cam_quat[s.rig_cameras[i]] = geometry.opencv_to_mujoco_quat(cam.world_T_cam)
+            mujoco.mj_camlight(s.model, d)
         pairs = [(int(s.rig_cameras[i]), cam) for i, cam in cams]
         return self.renderer.render(d, pairs, lamp=self.rig.cameras[0])
+
+    def render_cameras(self, cameras: list[Camera]) -> list[View]:
+        """Render arbitrary cameras (another rig's) at the current state through this rig's camera
+        slots, at most one per slot, no larger than the rig's images; the slots are restored."""
+        s, d = self.scene, self.data
+        if s is None or d is None:
+            raise RuntimeError("render_cameras() called before reset()")
+        if len(cameras) > len(self.rig):
+            raise ConfigError(f"cameras: at most {len(self.rig)} per render (the rig's slots), got {len(cameras)}")
+        width, height = self.rig.max_size
+        m, slots = s.model, np.asarray(s.rig_cameras[: len(cameras)], dtype=int)
+        saved = (m.cam_pos[slots].copy(), m.cam_quat[slots].copy(), m.cam_fovy[slots].copy())
+        pairs = []
+        for i, cam in enumerate(cameras):
+            if cam.width > width or cam.height > height:
+                raise ConfigError(
+                    f"cameras[{i}]: image {cam.width} x {cam.height} exceeds the rig's {width} x {height}"
+                )
+            m.cam_pos[slots[i]] = cam.world_T_cam[:3, 3]
+            m.cam_quat[slots[i]] = geometry.opencv_to_mujoco_quat(cam.world_T_cam)
+            m.cam_fovy[slots[i]] = cam.fovy_deg
+            pairs.append((int(slots[i]), cam))
+        mujoco.mj_camlight(m, d)  # the cameras' world poses in the data follow the model's
+        views = self.renderer.render(d, pairs, lamp=self.rig.cameras[0])
+        m.cam_pos[slots], m.cam_quat[slots], m.cam_fovy[slots] = saved
+        mujoco.mj_camlight(m, d)
+        return views
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
