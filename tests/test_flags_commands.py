@@ -281,7 +281,7 @@ def test_collect_flags_are_the_old_options():
     assert sorted(options) == sorted(OLD_COLLECT_OPTIONS)
     usage = " ".join(parser.format_usage().split())
     assert "[--behaviors-per-scene BEHAVIORS_PER_SCENE | --all-behaviors]" in usage
-    assert "[--task {grasp,push}] [--split {train,test,all}]" in usage
+    assert "[--task {grasp,push,transport}] [--split {train,test,all}]" in usage
     assert {o for argv in COLLECT_ALONE for o in argv if o.startswith("--")} - {"--all-behaviors", "--env-config"} == {
         f.option for f in COLLECT_FLAGS.flags
     }
@@ -327,7 +327,7 @@ def test_collect_env_config_not_an_object_is_refused_as_before(built, tmp_path):
         (["--max-configurations", "0"], "--max-configurations: expected an integer >= 1, got 0"),
         (["--trials-per-behavior", "one"], "--trials-per-behavior: expected an integer, got 'one'"),
         (["--split", "val"], "--split: expected one of train, test, all, got 'val'"),
-        (["--task", "fly"], "--task: expected one of grasp, push, got 'fly'"),
+        (["--task", "fly"], "--task: expected one of grasp, push, transport, got 'fly'"),
     ],
 )
 def test_collect_bad_values_print_one_line_naming_the_flag(argv, line, tmp_path, capsys):
@@ -353,7 +353,8 @@ def test_help_pages_read_as_before():
     assert "--poses {upright,side} [{upright,side} ...] Only these initial poses (upright, side; empty: all)." in push
     assert "--out OUT Runs folder: the run is written to out/<name>/. (default: runs/push)" in push
     collect = " ".join(subparser("collect").format_help().split())
-    assert "--task {grasp,push} The task env, grasp or push (None: the library's task). (default: None)" in collect
+    task = "--task {grasp,push,transport} The task env, grasp, push or transport (None: the library's task)."
+    assert f"{task} (default: None)" in collect
 
 
 def test_parsing_loads_no_config_until_needed():

@@ -246,8 +246,10 @@ def test_evaluate_flags_are_the_old_options():
     parser = subparser("evaluate")
     assert [o for a in parser._actions for o in a.option_strings] == OLD_EVALUATE_OPTIONS
     usage = " ".join(parser.format_usage().split())
-    old = " ".join(old_evaluate_parser().format_usage().split())
-    assert usage.startswith(old.partition(" [--rig")[0]) and "[--task {grasp,push}] [--split {test,train}]" in usage
+    # the old usage, but for the transport task added to --task since
+    old = " ".join(old_evaluate_parser().format_usage().split()).replace("{grasp,push}", "{grasp,push,transport}")
+    assert usage.startswith(old.partition(" [--rig")[0])
+    assert "[--task {grasp,push,transport}] [--split {test,train}]" in usage
     derived = {o for argv in EVALUATE_ALONE for o in argv if o.startswith("--")} - {"--rig", "--baseline"}
     assert derived == {f.option for f in EVAL_FLAGS.flags}
 
@@ -278,7 +280,7 @@ def test_evaluate_flags_together_build_the_old_config(built, tmp_path):
         (["--seed", "x"], "--seed: expected an integer, got 'x'"),
         (["--max-configurations", "1.5"], "--max-configurations: expected an integer, got '1.5'"),
         (["--split", "all"], "--split: expected one of test, train, got 'all'"),
-        (["--task", "fly"], "--task: expected one of grasp, push, got 'fly'"),
+        (["--task", "fly"], "--task: expected one of grasp, push, transport, got 'fly'"),
     ],
 )
 def test_evaluate_bad_values_print_one_line_naming_the_flag(argv, line, tmp_path, capsys):
