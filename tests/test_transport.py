@@ -22,6 +22,7 @@ from vbes.data.collect import collect
 from vbes.data.plan import CollectConfig, resolve
 from vbes.data.store import SceneStore
 from vbes.evaluation.online import EvalConfig, resolve_rigs, table_center
+from vbes.evaluation.report import category_groups
 from vbes.objects.containers import (
     ContainerShape,
     Contents,
@@ -385,3 +386,10 @@ def test_evaluation_rigs_on_transport_include_an_unseen_one_that_renders() -> No
     trained = env.render_views(camera_ids=[0])[0]
     assert not np.array_equal(trained.rgb, views[0].rgb)  # another camera sees another image
     assert np.allclose(env.render_views(camera_ids=[0])[0].rgb, trained.rgb)  # the slots were restored
+
+
+def test_report_groups_transport_categories_by_item_type() -> None:
+    groups = category_groups({"rigid/can", "rigid/fruit", "liquid/cup", "granular/cup"})
+    assert list(groups) == ["granular", "granular/cup", "liquid", "liquid/cup", "rigid", "rigid/can", "rigid/fruit"]
+    assert groups["rigid"] == {"rigid/can", "rigid/fruit"} and groups["liquid/cup"] == {"liquid/cup"}
+    assert category_groups({"bowl", "can"}) == {"bowl": {"bowl"}, "can": {"can"}}  # other tasks: unchanged

@@ -118,10 +118,20 @@ def best_behavior(rollouts: Rollouts, prior: np.ndarray) -> list[str]:
     return out
 
 
+def category_groups(categories: set[str]) -> dict[str, set[str]]:
+    """Each category alone, and each ``type`` of categories named ``type/family`` (the transport
+    task's rigid, granular and liquid) with all of its families, in sorted order."""
+    groups: dict[str, set[str]] = {c: {c} for c in categories}
+    for c in categories:
+        if "/" in c:
+            groups.setdefault(c.split("/", 1)[0], set()).add(c)
+    return {name: groups[name] for name in sorted(groups)}
+
+
 def summarise(rollouts: Rollouts, scores: Scores, selector_key: str = "vbes") -> dict[str, Any]:
     """Rates per (policy, rig) and per category, and the issue's targets with their margins."""
     eps = rollouts.episodes
-    categories = sorted({e.category for e in eps})
+    groups = category_groups({e.category for e in eps})
     table: dict[str, dict[str, Any]] = {}
     per_category: dict[str, dict[str, dict[str, Any]]] = {}
     objects = object_index(rollouts)
@@ -130,8 +140,8 @@ def summarise(rollouts: Rollouts, scores: Scores, selector_key: str = "vbes") ->
         for rig in scores.rigs:
             table[key][rig] = rate_cell(scores.success[key, rig], objects)
         per_category[key] = {}
-        for c in categories:
-            mask = np.asarray([e.category == c for e in eps])
+        for c, members in groups.items():
+            mask = np.asarray([e.category in members for e in eps])
             per_category[key][c] = {
                 rig: rate_cell(scores.success[key, rig][mask], objects[mask]) for rig in scores.rigs
             }
