@@ -34,8 +34,6 @@ from vbes.config import require
 MENAGERIE_PANDA = os.path.join("mujoco_pkgs", "mujoco_menagerie", "franka_emika_panda")
 #: Grip point (the fingertip pads' centre) in the hand frame, metres.
 GRIP_OFFSET = np.array([0.0, 0.0, 0.1034])
-#: How far the fingertips reach past the grip point along the approach.
-FINGERTIP_REACH = 0.012
 #: Each finger's travel: 0 (closed) .. 4 cm.
 FINGER_RANGE = 0.04
 #: Rotation from a vbes gripper frame (approach +x, fingers y) to the hand frame (approach +z,

@@ -200,7 +200,6 @@ class TransportScene:
     hand_body: int
     rig_cameras: np.ndarray
     overview_camera: int
-    item_visual_geom: int
 
 
 def _mesh_geom(spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, verts: np.ndarray, faces: np.ndarray, **kw: Any):
@@ -354,7 +353,6 @@ def _index(model: mujoco.MjModel, item: TransportItem, rig: CameraRig) -> Transp
         hand_body=mid(body, PREFIX + "hand"),
         rig_cameras=np.array([mid(mujoco.mjtObj.mjOBJ_CAMERA, c.name) for c in rig.cameras]),
         overview_camera=mid(mujoco.mjtObj.mjOBJ_CAMERA, "overview"),
-        item_visual_geom=mid(mujoco.mjtObj.mjOBJ_GEOM, "item_visual"),
     )
 
 
