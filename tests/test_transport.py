@@ -38,6 +38,8 @@ from vbes.objects.transport_items import (
     build_transport_catalogue,
     transport_catalogue_config,
 )
+from vbes.pipeline.evaluation import TABLE_POLICIES, table_policies
+from vbes.pipeline.scales import scale_of
 from vbes.selector.config import TrainConfig, preset
 from vbes.selector.items import DataSplits, scene_center
 from vbes.selector.train import place_grid
@@ -393,3 +395,18 @@ def test_report_groups_transport_categories_by_item_type() -> None:
     assert list(groups) == ["granular", "granular/cup", "liquid", "liquid/cup", "rigid", "rigid/can", "rigid/fruit"]
     assert groups["rigid"] == {"rigid/can", "rigid/fruit"} and groups["liquid/cup"] == {"liquid/cup"}
     assert category_groups({"bowl", "can"}) == {"bowl": {"bowl"}, "can": {"can"}}  # other tasks: unchanged
+
+
+def test_reproduce_has_transport_scales_on_the_transport_catalogues() -> None:
+    tiny, small = scale_of("transport", "tiny"), scale_of("transport", "small")
+    assert (tiny.catalogue, small.catalogue) == ("transport-tiny", "transport-small")
+    assert tiny.library == small.library == "transport-26" and tiny.behaviors_per_scene is None
+    assert tiny.abstract_3d is None and tiny.real_rows == ()
+    with pytest.raises(ConfigError, match="no preset for task 'transport' at scale 'paper'"):
+        scale_of("transport", "paper")
+
+
+def test_the_transport_table_has_no_abstract_3d_row() -> None:
+    assert "abstract-3d" not in table_policies("transport")
+    assert table_policies("grasp") == list(TABLE_POLICIES)
+    assert {"vbes", "abstract-3d-image", "random", "best-single"} <= set(table_policies("transport"))

@@ -358,8 +358,15 @@ def store_plan(store_path: str, header: dict[str, Any], catalogue: Any) -> list[
 
     config = from_dict(CollectConfig, {**header["collect"], "catalogue": "-", "library": "-"}, "collect")
     env = header["env"]
-    table = from_dict(SceneConfig, env["scene"], "env.scene").table_top_center[:2]
-    plan = make_plan(config, catalogue, len(header["behaviors"]), table, np.asarray(env["task"]["object_area"]))
+    if "region_center_xy" in env["scene"]:  # the transport task: items start in its region
+        from vbes.sim.transport import TransportSceneConfig
+
+        scene = from_dict(TransportSceneConfig, env["scene"], "env.scene")
+        table, area = scene.region_center[:2], np.asarray(scene.region_size)
+    else:
+        table = from_dict(SceneConfig, env["scene"], "env.scene").table_top_center[:2]
+        area = np.asarray(env["task"]["object_area"])
+    plan = make_plan(config, catalogue, len(header["behaviors"]), table, area)
     if plan_digest(plan) != header["plan_digest"]:
         raise ConfigError(f"imitation.data: {store_path}: its work plan cannot be rebuilt (catalogue changed?)")
     return plan

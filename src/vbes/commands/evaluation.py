@@ -227,7 +227,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "evaluation -> report. Each stage is skipped when its output exists and matches its "
         "config; an interrupted run resumes where it stopped.",
     )
-    rp.add_argument("--task", choices=["grasp", "push"], default="grasp", help="which task (default grasp)")
+    rp.add_argument(
+        "--task", choices=["grasp", "push", "transport"], default="grasp", help="which task (default grasp)"
+    )
     rp.add_argument(
         "--scale",
         choices=SCALE_NAMES,

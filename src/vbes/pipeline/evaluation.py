@@ -30,6 +30,14 @@ TABLE_POLICIES: tuple[str, ...] = (
     "vbes-depth-box",
     "vbes-gt-box",
 )
+#: Rows a task's table has not: the transport task has no Abstract 3D policy (paper 4.4 compares
+#: Image BC, V-BEs with 2D features and V-BEs).
+NOT_IN_TABLE: dict[str, tuple[str, ...]] = {"transport": ("abstract-3d",)}
+
+
+def table_policies(task: str) -> list[str]:
+    """The table's rows before the ablations for ``task``."""
+    return [p for p in TABLE_POLICIES if p not in NOT_IN_TABLE.get(task, ())]
 
 
 def eval_config(ctx: Context, catalogue: str, episodes: int, max_configurations: int | None) -> EvalConfig:
@@ -83,7 +91,7 @@ def run_evaluation(ctx: Context, config: EvalConfig, folder: Path) -> dict[str, 
         folder,
         selector=ctx.get(Selector).checkpoint,
         train_data=ctx.get(Collection).store,
-        policies=[*TABLE_POLICIES, *checkpoints, "oracle"],
+        policies=[*table_policies(ctx.task), *checkpoints, "oracle"],
         workers=ctx.workers,
         backend=ctx.backend,
         ray_address=ctx.ray_address,

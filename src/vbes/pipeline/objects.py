@@ -16,17 +16,23 @@ class Objects(Stage):
 
     def __init__(self, ctx: Context):
         from vbes.objects.catalogue import catalogue_config
+        from vbes.objects.transport_items import transport_catalogue_config
 
         super().__init__(ctx)
-        self.config = catalogue_config(ctx.scale.catalogue)
+        transport = ctx.task == "transport"
+        self.config: Any = (transport_catalogue_config if transport else catalogue_config)(ctx.scale.catalogue)
         self.inputs = to_dict(self.config)
 
     def __call__(self) -> dict[str, Any]:
         from vbes.objects.catalogue import build_catalogue
+        from vbes.objects.transport_items import build_transport_catalogue
         from vbes.sim.settle import SettleCheck
 
-        cat = build_catalogue(self.config, validator=SettleCheck(), workers=self.ctx.workers or 2)
-        return {split: len(cat.configurations[split]) for split in ("train", "test")}  # type: ignore[index]
+        if self.ctx.task == "transport":
+            cat: Any = build_transport_catalogue(self.config, SettleCheck())
+        else:
+            cat = build_catalogue(self.config, validator=SettleCheck(), workers=self.ctx.workers or 2)
+        return {split: len(cat.configurations[split]) for split in ("train", "test")}
 
 
 class Library(Stage):

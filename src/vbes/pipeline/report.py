@@ -73,7 +73,7 @@ def training_table(out: Path, task: str) -> str:
     grasp = task == "grasp"
     policy = out / "baselines" / "abstract-3d" if grasp else resolve("zoo:push/generalist")
     label = "Abstract 3D (TD3 + HER + demonstrations)" if grasp else "Abstract 3D (the push generalist, zoo)"
-    a3d = _read(policy / "summary.json")
+    a3d = _read(policy / "summary.json") if task in ("grasp", "push") else None  # transport has none
     if a3d is not None:
         n = _sb3_parameters(policy)
         seconds = a3d.get("wall_s_this_run") or 0

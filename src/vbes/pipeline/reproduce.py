@@ -1,4 +1,4 @@
-"""``vbes reproduce --task grasp|push --scale tiny|small|paper``: the whole pipeline.
+"""``vbes reproduce --task grasp|push|transport --scale tiny|small|paper``: the whole pipeline.
 
 Runs :data:`STAGES` in order (objects, library, collection, selector, baselines, imitation,
 evaluation, real-meshes, report), one module each in :mod:`vbes.pipeline`; a rerun skips the stages whose

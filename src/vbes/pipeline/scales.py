@@ -80,13 +80,15 @@ GRASP_A3D: dict[str, dict[str, Any]] = {
     "small": {"total_steps": 30_000, "demonstrations": 300, "eval_every": 5_000, "checkpoint_every": 5_000},
     "paper": {"total_steps": 1_000_000},
 }
-LIBRARIES = {"grasp": "grasp-30", "push": "push-zoo"}
+LIBRARIES = {"grasp": "grasp-30", "push": "push-zoo", "transport": "transport-26"}
 #: (task, scale) -> catalogue, behaviors per training scene (None: all), training scenes and
 #: test episodes per configuration, and the selector's fields beyond SELECTOR's. Small tries
 #: every behavior: grasp with 10 random ones left the selector short of data (V-BEs 0.717 on the
 #: recorded episodes, 0.883 with all), push with 5 random ones on 2 scenes gave AUC 0.66. Grasp
 #: small has 90 training objects on 3 scenes each, not 18 on 6, since objects, not scenes of
 #: them, lift selection on the unseen test objects; 10% of them validate (9 objects, ~90 scenes).
+#: Transport tries every behavior on 2 scenes of each training configuration (tiny: 24 scenes,
+#: small: 152 scenes, ~4,000 trials at ~2 s); its validation objects are training items.
 PLANS: dict[tuple[str, str], tuple[str, int | None, int, int, dict[str, Any]]] = {
     ("grasp", "tiny"): ("grasp-tiny", 10, 2, 2, {}),
     ("grasp", "small"): ("grasp-small-plus", None, 3, 3, {"val_fraction": 0.1}),
@@ -96,6 +98,8 @@ PLANS: dict[tuple[str, str], tuple[str, int | None, int, int, dict[str, Any]]] =
     ("push", "paper"): ("push-paper", 5, 3, 3, {}),
     ("grasp", "paper-objects"): ("grasp-paper", None, 3, 1, {"val_fraction": 0.1}),
     ("push", "paper-objects"): ("push-paper", None, 3, 1, {"val_fraction": 0.1}),
+    ("transport", "tiny"): ("transport-tiny", None, 2, 1, {"val_fraction": 0.34}),
+    ("transport", "small"): ("transport-small", None, 2, 2, {"val_fraction": 0.15}),
 }
 #: (task, scale) -> the real-mesh sets scored beside the test split (the grasp categories' meshes).
 REAL_ROWS: dict[tuple[str, str], tuple[str, ...]] = {("grasp", "paper-objects"): ("pybullet", "robosuite")}
