@@ -147,3 +147,13 @@ def deep_merge(base: dict[str, Any], *overrides: dict[str, Any]) -> dict[str, An
             else:
                 out[key] = value
     return out
+
+
+def config_or_overrides(cls: type[T], defaults: T, config: T | dict[str, Any] | None, options: dict[str, Any]) -> T:
+    """An env's config: ``config`` as given (then no keyword ``options``), or ``defaults`` with
+    ``config`` (a dict of fields) and ``options`` merged over it, field by field."""
+    if isinstance(config, cls):
+        if options:
+            raise ConfigError(f"{next(iter(options))}: pass options either in config or as keywords")
+        return config
+    return from_dict(cls, deep_merge(to_dict(defaults), config or {}, options))

@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from vbes import geometry
-from vbes.config import ConfigError, deep_merge, from_dict, require, to_dict
+from vbes.config import ConfigError, config_or_overrides, require
 from vbes.objects.model import ObjectModel, default_objects
 from vbes.sim import appearance
 from vbes.sim.appearance import AppearanceConfig
@@ -191,13 +191,7 @@ class TabletopEnv(gym.Env):
         render_mode: str | None = None,
         **options: Any,
     ):
-        if isinstance(config, EnvConfig):
-            if options:
-                raise ConfigError(f"{next(iter(options))}: pass options either in config or as keywords")
-            cfg = config
-        else:
-            merged = deep_merge(to_dict(self.default_config()), config or {}, options)
-            cfg = from_dict(EnvConfig, merged)
+        cfg = config_or_overrides(EnvConfig, self.default_config(), config, options)
         cfg.scene.validate()
         cfg.control.validate()
         cfg.appearance.validate()

@@ -236,9 +236,8 @@ def _add_object_slot(spec: mujoco.MjSpec, config: SceneConfig, obj: ObjectModel)
         )
 
 
-def _add_cameras(spec: mujoco.MjSpec, config: SceneConfig, rig: CameraRig) -> None:
-    """The rig's cameras (OpenCV poses converted to MuJoCo's) and the overview camera."""
-    world = spec.worldbody
+def add_rig_cameras(world: mujoco.MjsBody, rig: CameraRig) -> None:
+    """The rig's cameras, named as the rig names them (OpenCV poses converted to MuJoCo's)."""
     for cam in rig.cameras:
         world.add_camera(
             name=cam.name,
@@ -246,6 +245,12 @@ def _add_cameras(spec: mujoco.MjSpec, config: SceneConfig, rig: CameraRig) -> No
             quat=geometry.opencv_to_mujoco_quat(cam.world_T_cam),
             fovy=cam.fovy_deg,
         )
+
+
+def _add_cameras(spec: mujoco.MjSpec, config: SceneConfig, rig: CameraRig) -> None:
+    """The rig's cameras and the overview camera."""
+    world = spec.worldbody
+    add_rig_cameras(world, rig)
     eye = geometry.orbit_eye(config.table_top_center, 215.0, 35.0, 1.1)
     overview = geometry.look_at(eye, config.table_top_center + [0, 0, 0.08])
     world.add_camera(name="overview", pos=eye, quat=geometry.opencv_to_mujoco_quat(overview), fovy=45.0)

@@ -34,7 +34,7 @@ import numpy as np
 import trimesh
 
 from vbes import geometry
-from vbes.config import ConfigError, deep_merge, from_dict, require, to_dict
+from vbes.config import ConfigError, config_or_overrides, require
 from vbes.objects.containers import ContainerShape, Contents, TransportItem, container_model, fill_positions
 from vbes.objects.model import primitive_object
 from vbes.sim.cameras import Camera, CameraRig, CameraRigConfig, ViewSpec
@@ -51,6 +51,7 @@ from vbes.sim.panda import (
     attach_panda,
 )
 from vbes.sim.render import MultiViewRenderer, View
+from vbes.sim.scene import add_rig_cameras
 
 HIDDEN_GROUP = 3
 #: Collision bits: 1 robot / grip hull / rigid items, 2 particles and what holds them.
@@ -195,6 +196,9 @@ class TransportScene:
     arm_qpos: np.ndarray
     arm_actuators: np.ndarray
     finger_qpos: np.ndarray
+    finger_dof: np.ndarray
+    finger_bodies: frozenset[int]
+    item_dof: int
     finger_actuator: int
     grip_site: int
     hand_body: int
@@ -246,13 +250,7 @@ def build_transport_scene(config: TransportConfig, item: TransportItem, rig: Cam
     _add_plate(world, sc, surface)
     attach_panda(spec, config.panda, sc.base_pos)
     _add_item(spec, sc, item)
-    for cam in rig.cameras:
-        world.add_camera(
-            name=cam.name,
-            pos=cam.world_T_cam[:3, 3],
-            quat=geometry.opencv_to_mujoco_quat(cam.world_T_cam),
-            fovy=cam.fovy_deg,
-        )
+    add_rig_cameras(world, rig)
     eye = geometry.orbit_eye(sc.workspace_center, 20.0, 40.0, 0.85)
     overview = geometry.look_at(eye, sc.workspace_center)
     world.add_camera(name="overview", pos=eye, quat=geometry.opencv_to_mujoco_quat(overview), fovy=50.0)
@@ -348,6 +346,9 @@ def _index(model: mujoco.MjModel, item: TransportItem, rig: CameraRig) -> Transp
         arm_qpos=np.array([model.jnt_qposadr[mid(joint, PREFIX + j)] for j in ARM_JOINTS]),
         arm_actuators=np.array([mid(mujoco.mjtObj.mjOBJ_ACTUATOR, f"{PREFIX}actuator{i}") for i in range(1, 8)]),
         finger_qpos=np.array([model.jnt_qposadr[mid(joint, PREFIX + j)] for j in FINGER_JOINTS]),
+        finger_dof=np.array([model.jnt_dofadr[mid(joint, PREFIX + j)] for j in FINGER_JOINTS]),
+        finger_bodies=frozenset(mid(body, PREFIX + f) for f in ("left_finger", "right_finger")),
+        item_dof=int(model.jnt_dofadr[mid(joint, "item")]),
         finger_actuator=mid(mujoco.mjtObj.mjOBJ_ACTUATOR, f"{PREFIX}actuator8"),
         grip_site=mid(mujoco.mjtObj.mjOBJ_SITE, PREFIX + "grip"),
         hand_body=mid(body, PREFIX + "hand"),
@@ -375,12 +376,7 @@ class TransportEnv(gym.Env):
         render_mode: str | None = None,
         **options: Any,
     ):
-        if isinstance(config, TransportConfig):
-            if options:
-                raise ConfigError(f"{next(iter(options))}: pass options either in config or as keywords")
-            cfg = config
-        else:
-            cfg = from_dict(TransportConfig, deep_merge(to_dict(self.default_config()), config or {}, options))
+        cfg = config_or_overrides(TransportConfig, self.default_config(), config, options)
         cfg.validate()
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
@@ -525,7 +521,7 @@ class TransportEnv(gym.Env):
         s, d = self.scene, self.data
         if int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number) > 0 or not np.all(np.isfinite(d.qpos)):
             return "unstable physics"
-        dofs = [s.model.jnt_dofadr[s.model.body_jntadr[s.item_body]], *s.particle_dof]
+        dofs = [s.item_dof, *s.particle_dof]
         speeds = np.linalg.norm(d.qvel[np.asarray(dofs)[:, None] + np.arange(3)], axis=1)
         if float(speeds.max()) > self.config.max_speed:
             return f"a body moved at {float(speeds.max()):.1f} m/s"
@@ -556,10 +552,9 @@ class TransportEnv(gym.Env):
 
     def _touching_fingers(self) -> bool:
         s, d = self.scene, self.data
-        fingers = {s.model.body(PREFIX + "left_finger").id, s.model.body(PREFIX + "right_finger").id}
         for c in d.contact[: d.ncon]:
             bodies = {int(s.model.geom_bodyid[c.geom1]), int(s.model.geom_bodyid[c.geom2])}
-            if s.item_body in bodies and bodies & fingers:
+            if s.item_body in bodies and bodies & s.finger_bodies:
                 return True
         return False
 
@@ -599,7 +594,7 @@ class TransportEnv(gym.Env):
         grip_vel = np.zeros(6)
         mujoco.mj_objectVelocity(s.model, d, mujoco.mjtObj.mjOBJ_SITE, s.grip_site, grip_vel, 0)
         quat = st.object_quat if st.object_quat[0] >= 0 else -st.object_quat
-        finger_vel = d.qvel[[s.model.jnt_dofadr[s.model.joint(PREFIX + j).id] for j in FINGER_JOINTS]]
+        finger_vel = d.qvel[s.finger_dof]
         parts = [
             st.grip_pos,
             st.grip_rot[:, 0],

@@ -123,72 +123,44 @@ def _task_env(task: str):
     return gym.make(ENV_IDS[task])
 
 
+def open_catalogue(task: str, name: str, workers: int = 1) -> Any:
+    """The catalogue a library of ``task`` runs on: an object catalogue, or a transport one."""
+    from vbes.objects.catalogue import build_catalogue, catalogue_config
+    from vbes.objects.transport_items import build_transport_catalogue, transport_catalogue_config
+    from vbes.sim.settle import SettleCheck
+
+    if task == "transport":
+        return build_transport_catalogue(transport_catalogue_config(name), SettleCheck())
+    return build_catalogue(catalogue_config(name), validator=SettleCheck(), workers=workers)
+
+
 def _evaluate_chunk(
     spec_dict: dict[str, Any], catalogue_name: str, split: str, jobs: list[tuple[int, int]]
 ) -> list[dict[str, Any]]:
     """Rows for (configuration index, seed index) jobs; runs in a worker process."""
     from vbes.behaviors.runner import run_episode
     from vbes.config import from_dict
-    from vbes.objects.catalogue import build_catalogue, catalogue_config
-    from vbes.sim.settle import SettleCheck
 
     one_thread()
     spec = from_dict(LibrarySpec, spec_dict)
     library = build_library(spec)
-    catalogue = build_catalogue(catalogue_config(catalogue_name), validator=SettleCheck(), workers=1)
-    confs = catalogue.configurations[split]  # type: ignore[index]
+    catalogue = open_catalogue(spec.task, catalogue_name)
+    confs = catalogue.configurations[split]
     env = _task_env(spec.task)
     rows = []
     for ci, k in jobs:
         conf = confs[ci]
-        obj, tilt = catalogue.instantiate(conf)
-        seed = 100_000 * k + ci
-        options = {"object": obj, "object_tilt": tilt, "object_yaw": conf.yaw}
-        row: dict[str, Any] = {
-            "configuration": ci,
-            "object": conf.object,
-            "category": obj.category,
-            "scale": conf.scale,
-            "yaw": conf.yaw,
-            "pose": conf.pose,
-            "seed": seed,
-        }
-        for behavior in library:
-            row[behavior.name] = int(run_episode(env, behavior, seed, options).success)
-        rows.append(row)
-    env.close()
-    return rows
-
-
-def _evaluate_transport_chunk(
-    spec_dict: dict[str, Any], catalogue_name: str, split: str, jobs: list[tuple[int, int]]
-) -> list[dict[str, Any]]:
-    """:func:`_evaluate_chunk` for the transport task: its catalogue's items, each configuration's
-    yaw, the start position drawn by the env from the episode seed."""
-    from vbes.behaviors.runner import run_episode
-    from vbes.config import from_dict
-    from vbes.objects.transport_items import build_transport_catalogue, transport_catalogue_config
-    from vbes.sim.settle import SettleCheck
-
-    one_thread()
-    library = build_library(from_dict(LibrarySpec, spec_dict))
-    catalogue = build_transport_catalogue(transport_catalogue_config(catalogue_name), SettleCheck())
-    confs = catalogue.configurations[split]
-    env = _task_env("transport")
-    rows = []
-    for ci, k in jobs:
-        conf = confs[ci]
-        item = catalogue.items[conf.object]
-        seed = 100_000 * k + conf.seed % 100_000
-        options = catalogue.reset_options(conf)
-        row: dict[str, Any] = {
-            "configuration": ci,
-            "object": conf.object,
-            "category": f"{item.kind}/{item.model.category}",
-            "kind": item.kind,
-            "yaw": conf.yaw,
-            "seed": seed,
-        }
+        if spec.task == "transport":
+            item = catalogue.items[conf.object]
+            seed = 100_000 * k + conf.seed % 100_000
+            options = catalogue.reset_options(conf)
+            fields = {"category": f"{item.kind}/{item.model.category}", "kind": item.kind, "yaw": conf.yaw}
+        else:
+            obj, tilt = catalogue.instantiate(conf)
+            seed = 100_000 * k + ci
+            options = {"object": obj, "object_tilt": tilt, "object_yaw": conf.yaw}
+            fields = {"category": obj.category, "scale": conf.scale, "yaw": conf.yaw, "pose": conf.pose}
+        row: dict[str, Any] = {"configuration": ci, "object": conf.object, **fields, "seed": seed}
         for behavior in library:
             row[behavior.name] = int(run_episode(env, behavior, seed, options).success)
         rows.append(row)
@@ -208,22 +180,11 @@ def evaluate_library(
 ) -> EvalResult:
     """Every behavior of ``spec`` on the ``split`` configurations (only those in ``subset``,
     a :class:`~vbes.workflows.push_training.PushTrainConfig`, when given) x ``seeds``."""
-    from vbes.objects.catalogue import build_catalogue, catalogue_config
-    from vbes.sim.settle import SettleCheck
-
     names = [b.name for b in build_library(spec)]  # validates the spec before any work starts
     if split not in ("train", "test"):
         raise ConfigError(f"split: expected train or test, got {split!r}")
-    chunk_fn = _evaluate_chunk
-    if spec.task == "transport":
-        from vbes.objects.transport_items import build_transport_catalogue, transport_catalogue_config
-
-        chunk_fn = _evaluate_transport_chunk
-        transport = build_transport_catalogue(transport_catalogue_config(catalogue_name), SettleCheck())
-        confs: list[Any] = transport.configurations[split]
-    else:
-        catalogue = build_catalogue(catalogue_config(catalogue_name), validator=SettleCheck(), workers=workers)
-        confs = catalogue.configurations[split]  # type: ignore[index]
+    catalogue = open_catalogue(spec.task, catalogue_name, workers)
+    confs = catalogue.configurations[split]
     indices = list(range(len(confs)))
     if subset is not None:
         from vbes.workflows.push_training import in_subset
@@ -240,11 +201,11 @@ def evaluate_library(
     bar = tqdm(total=len(jobs), desc=f"evaluate {spec.name}", unit="episode-set", disable=not progress)
     if workers <= 1:
         for chunk in chunks:
-            rows += chunk_fn(spec_dict, catalogue_name, split, chunk)
+            rows += _evaluate_chunk(spec_dict, catalogue_name, split, chunk)
             bar.update(len(chunk))
     else:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:  # no fork
-            futures = [pool.submit(chunk_fn, spec_dict, catalogue_name, split, c) for c in chunks]
+            futures = [pool.submit(_evaluate_chunk, spec_dict, catalogue_name, split, c) for c in chunks]
             for fut, chunk in zip(futures, chunks, strict=True):
                 rows += fut.result()
                 bar.update(len(chunk))
