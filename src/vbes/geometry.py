@@ -299,3 +299,85 @@ def point_on_segment(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[f
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Wrap an angle to [-pi, pi)."""
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def resize_intrinsics(K: np.ndarray, size: tuple[int, int], new_size: tuple[int, int]) -> np.ndarray:
+    """Intrinsics of the same camera after resizing its image from ``size`` to ``new_size``
+    (both ``(width, height)``): focal lengths and principal point scale with each axis, so a
+    point's pixel ``(u, v)`` maps to ``(u * sx, v * sy)`` (pixel centres at half-integers)."""
+    sx, sy = new_size[0] / size[0], new_size[1] / size[1]
+    out = np.array(K, dtype=np.float64, copy=True)
+    out[..., 0, :] *= sx
+    out[..., 1, :] *= sy
+    return out
+
+
+def distort_normalized(x: np.ndarray, y: np.ndarray, coeffs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Brown-Conrady distortion (OpenCV's order k1, k2, p1, p2[, k3]) of normalized image
+    coordinates ``x = X / Z``, ``y = Y / Z``: where a lens puts the ray of an ideal pinhole."""
+    c = np.zeros(5)
+    c[: len(coeffs)] = coeffs
+    k1, k2, p1, p2, k3 = c
+    r2 = x * x + y * y
+    radial = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return xd, yd
+
+
+def undistort_map(K: np.ndarray, coeffs: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each pixel of the undistorted (pinhole ``K``) image, the integer (row, column) of the
+    distorted image that holds its ray (nearest pixel, clipped to the image), each ``H x W``.
+    Nearest sampling keeps depth values real (no averaging across an edge)."""
+    u, v = pixel_grid(height, width)
+    xd, yd = distort_normalized((u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.asarray(coeffs, float))
+    col = np.clip(np.floor(xd * K[0, 0] + K[0, 2]), 0, width - 1).astype(np.int64)
+    row = np.clip(np.floor(yd * K[1, 1] + K[1, 2]), 0, height - 1).astype(np.int64)
+    return row, col
+
+
+def fit_plane_ransac(
+    points: np.ndarray, threshold: float = 0.005, iterations: int = 200, seed: int = 0
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """The dominant plane of ``N x 3`` points: unit normal ``n`` and offset ``d`` with
+    ``n . p = d`` on the plane, and the inlier mask (points within ``threshold`` metres),
+    refined by a least-squares fit to the inliers. Raises ValueError with fewer than 3 points."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) < 3:
+        raise ValueError(f"expected at least 3 points to fit a plane, got {len(pts)}")
+    rng = np.random.default_rng(seed)
+    best = np.zeros(len(pts), dtype=bool)
+    for _ in range(iterations):
+        a, b, c = pts[rng.choice(len(pts), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = float(np.linalg.norm(n))
+        if norm < 1e-12:
+            continue
+        n /= norm
+        inliers = np.abs((pts - a) @ n) < threshold
+        if inliers.sum() > best.sum():
+            best = inliers
+    if best.sum() < 3:
+        raise ValueError("no plane: the points are (nearly) collinear")
+    centroid = pts[best].mean(axis=0)
+    normal = np.linalg.svd(pts[best] - centroid, full_matrices=False)[2][-1]
+    inliers = np.abs((pts - centroid) @ normal) < threshold
+    return normal, float(normal @ centroid), inliers
+
+
+def table_frame(center: np.ndarray, normal: np.ndarray, x_axis: np.ndarray | None = None) -> np.ndarray:
+    """``world_T_table``: origin at the table-top ``center``, z along the table's ``normal``
+    (up), x along ``x_axis`` projected onto the table (default: the world's x, or its y when the
+    normal is nearly along x). Raises ValueError for a zero normal or an x axis along it."""
+    z = np.asarray(normal, dtype=np.float64)
+    if not np.isfinite(z).all() or np.linalg.norm(z) < 1e-9:
+        raise ValueError(f"expected a non-zero table normal, got {z.tolist()}")
+    z = z / np.linalg.norm(z)
+    hint = np.array([1.0, 0.0, 0.0]) if x_axis is None else np.asarray(x_axis, dtype=np.float64)
+    if x_axis is None and abs(z[0]) > 0.9:
+        hint = np.array([0.0, 1.0, 0.0])
+    x = hint - (hint @ z) * z
+    if np.linalg.norm(x) < 1e-6:
+        raise ValueError(f"expected an x axis not along the table normal, got {hint.tolist()}")
+    x /= np.linalg.norm(x)
+    return make_transform(np.stack([x, np.cross(z, x), z], axis=1), center)

@@ -63,8 +63,29 @@ def _cmd_scenes(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_scenes_export(args: argparse.Namespace) -> int:
+    from vbes.workflows.scenes import export_scene
+
+    frames = export_scene(
+        Path(args.out),
+        args.depth_format,
+        args.overwrite,
+        catalogue=args.catalogue,
+        split=args.split,
+        scene=args.scene,
+        task=args.task,
+        cameras=args.cameras,
+    )
+    truth = frames.truth
+    print(
+        f"frames: {args.out} ({len(frames.names)} views of {truth['object']}, {truth['catalogue']} {truth['split']} "
+        f"scene {truth['scene']}; true box centre {[round(v, 3) for v in truth['box_center']]})"
+    )
+    return 0
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    """Add ``demo`` and ``scenes`` to the ``vbes`` subcommands."""
+    """Add ``demo`` and ``scenes`` (with ``scenes export``) to the ``vbes`` subcommands."""
     demo = sub.add_parser(
         "demo",
         help="the main job: vbes reproduce at the tiny scale for each task, then their tables",
@@ -91,3 +112,31 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     scenes.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
     scenes.add_argument("--tasks", nargs="+", choices=["grasp", "push"], default=["grasp", "push"], help="tasks")
     scenes.set_defaults(func=_cmd_scenes)
+    actions = scenes.add_subparsers(dest="scenes_cmd", required=False, metavar="ACTION")
+    export = actions.add_parser(
+        "export",
+        help="write one collection scene's RGB-D views as a frames folder (docs/frames.md)",
+        description="Reset the task's env to a scene of vbes collect's plan (one scene per configuration of the "
+        "catalogue split, seed 0), render it and write the views, intrinsics, camera poses and workspace in the "
+        "camera-agnostic frames format that vbes selector predict --frames reads, with the object's true box.",
+    )
+    export.add_argument("--out", required=True, help="the frames folder to write (refused if it exists)")
+    export.add_argument("--overwrite", action="store_true", help="replace an existing frames folder")
+    export.add_argument("--task", choices=["grasp", "push", "transport"], default="grasp", help="task (default grasp)")
+    export.add_argument("--catalogue", default="grasp-small", help="catalogue preset or JSON (default grasp-small)")
+    export.add_argument("--split", choices=["train", "test"], default="test", help="catalogue split (default test)")
+    export.add_argument("--scene", type=int, default=0, help="scene index in the split's plan (default 0)")
+    export.add_argument(
+        "--cameras",
+        type=int,
+        nargs="+",
+        default=None,
+        help="rig camera ids to render (default: the views the env draws for the scene)",
+    )
+    export.add_argument(
+        "--depth-format",
+        choices=["png16", "npy"],
+        default="png16",
+        help="16-bit PNG in 0.1 mm units (what RGB-D cameras write) or float32 .npy metres (exact; default png16)",
+    )
+    export.set_defaults(func=_cmd_scenes_export)

@@ -180,6 +180,19 @@ def _cmd_zoo_list(args: argparse.Namespace) -> int:
             f"{name:<40} {card['algo']:<5} {card['steps']:>8} steps  success {r['rate']:.3f} "
             f"[{r['ci95_low']:.3f}, {r['ci95_high']:.3f}] (n={r['n']})"
         )
+    for name, card in zoo.entries("selector").items():
+        v = card.get("validation", {})
+        figures = ", ".join(f"{k} {v[k]:.3f}" for k in ("selection", "auc", "trained_single") if k in v)
+        print(f"zoo:selector/{name:<27} {card['library']:<10} validation ({v.get('scenes', '?')} scenes): {figures}")
+    return 0
+
+
+def _cmd_zoo_add_selector(args: argparse.Namespace) -> int:
+    from vbes.workflows import zoo
+
+    where = Path(args.zoo) if args.zoo else None
+    dest = zoo.add_selector(Path(args.run), args.name, args.train_command, args.data, args.commit, zoo=where)
+    print(f"added: {dest} (load it as zoo:selector/{args.name})")
     return 0
 
 
@@ -337,7 +350,7 @@ def _add_zoo(lib_sub: argparse._SubParsersAction) -> None:
     """``vbes library zoo`` (``list``, ``add``, ``retrain``)."""
     zoo = lib_sub.add_parser(
         "zoo",
-        help="the model zoo of shipped push policies: list, add a finished run, retrain one",
+        help="the model zoo of shipped push policies and selectors: list, add a finished run, retrain one",
         description="Shipped policies live in the vbes-zoo data package (zoo/push/<name>/ of the repository) "
         "with their config, seed, training curve, measured success and retrain command; entries you add go to "
         "your own zoo ($VBES_CACHE_DIR/zoo, or --zoo), which shadows shipped entries of the same name; the "
@@ -363,6 +376,19 @@ def _add_zoo(lib_sub: argparse._SubParsersAction) -> None:
         help="zoo folder to add to (default: your zoo, $VBES_CACHE_DIR/zoo; never the shipped one)",
     )
     za.set_defaults(func=_cmd_zoo_add)
+    zs = zoo_sub.add_parser(
+        "add-selector",
+        help="copy a finished train-selector run into the zoo (then zoo:selector/NAME loads it)",
+        description="Copy RUN's best.pt, config and summary into the zoo's selector/NAME/ with a card: the "
+        "library and its digest, the training command and data, the validation figures and the commit.",
+    )
+    zs.add_argument("run", help="the run folder of vbes train selector (holds best.pt, config.json, summary.json)")
+    zs.add_argument("--name", required=True, help="entry name: zoo:selector/NAME")
+    zs.add_argument("--train-command", required=True, help="the command that trained the run, for the card")
+    zs.add_argument("--data", required=True, help="what the run trained and validated on, for the card")
+    zs.add_argument("--commit", default=None, help="the vbes commit that trained it (default: this checkout's)")
+    zs.add_argument("--zoo", default=None, help="zoo folder to add to (default: your zoo; never the shipped one)")
+    zs.set_defaults(func=_cmd_zoo_add_selector)
     zr = zoo_sub.add_parser("retrain", help="train an entry's recorded config from scratch")
     zr.add_argument("name", help="zoo entry")
     zr.add_argument("--out", default="runs/zoo-retrain", help="runs folder (default: runs/zoo-retrain)")

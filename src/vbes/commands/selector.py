@@ -252,12 +252,56 @@ def _scene_items(args: argparse.Namespace, count: int, views: int) -> tuple[list
     return [source[i] for i in range(args.scene, min(len(source), args.scene + count))], data
 
 
+def _margin_note(pred: Any, margin: float) -> str:
+    """Why the choice is not the most probable behavior, when it is not."""
+    if pred.best == pred.ranking[0][0]:
+        return ""
+    p = dict(pred.ranking)[pred.best]
+    return f" (p {p:.3f}: within the checkpoint's choice margin {margin} of the top, the one best on its training data)"
+
+
+def _predict_frames(args: argparse.Namespace) -> int:
+    """``selector predict --frames DIR``: views from files, box in their world frame."""
+    import numpy as np
+
+    from vbes.data.frames import read_frames
+    from vbes.files import atomic_write_bytes
+    from vbes.selector.inference import Selector
+    from vbes.selector.pictures import prediction_picture
+
+    if args.views or args.data or args.box == "gt":
+        raise ConfigError("--frames: give the scene by --frames alone (not with --views, --data or --box gt)")
+    size = tuple(args.image_size)
+    if len(size) != 2 or min(size) < 16:
+        raise ConfigError(f"--image-size: expected WIDTH HEIGHT of at least 16 pixels, got {args.image_size}")
+    selector = Selector.load(args.checkpoint, args.library, device=args.device)
+    frames = read_frames(args.frames, size=size)  # type: ignore[arg-type]
+    pred = selector.predict_frames(frames, box_source=args.box)
+    c, h = (np.round(a.astype(float), 3).tolist() for a in (pred.box_center, pred.box_half_extents))
+    plane = frames.workspace.plane_source
+    print(f"box ({pred.box_source}): centre {c} half-extents {h} (frames' world; table plane {plane})")
+    for name, p in pred.ranking[: args.top]:
+        print(f"{name:<24} {p:.3f}")
+    print(f"choice: {pred.best}" + _margin_note(pred, selector.config.choice_margin))
+    print(f"latency: {pred.latency_ms:.1f} ms ({len(frames.names)} views at {size[0]} x {size[1]})")
+    if args.picture:
+        item = {**frames.item(), "rgb": frames.rgb}
+        atomic_write_bytes(Path(args.picture), prediction_picture(item, pred, top=args.top))
+        print(f"picture: {args.picture}")
+    if args.json:
+        record = {"box_source": pred.box_source, "box_center": c, "box_half_extents": h, "choice": pred.best}
+        print(json.dumps({**record, "ranking": pred.ranking}))
+    return 0
+
+
 def _cmd_selector_predict(args: argparse.Namespace) -> int:
     import numpy as np
 
     from vbes.selector.inference import Selector
 
     _threads(args)
+    if args.frames:
+        return _predict_frames(args)
     items, data = _scene_items(args, 1, args.num_views)
     library = data.behaviors if data is not None else args.library
     if data is not None:
@@ -283,7 +327,7 @@ def _cmd_selector_predict(args: argparse.Namespace) -> int:
         outcome = "" if name not in labels else "success" if labels[name] > 0.5 else "failure"
         outcome = "not tried" if outcome and tried[name] < 0.5 else outcome
         print(f"{name:<24} {p:.3f}" + (f"  stored: {outcome}" if outcome else ""))
-    print(f"choice: {pred.best}")
+    print(f"choice: {pred.best}" + _margin_note(pred, selector.config.choice_margin))
     print(f"latency: {pred.latency_ms:.1f} ms first call, {again.latency_ms:.1f} ms warm ({len(item['rgb'])} views)")
     if args.json:
         record = {"box_source": pred.box_source, "box_center": c, "choice": pred.best, "ranking": pred.ranking}
@@ -518,7 +562,9 @@ def _choice_margin_option(parser: argparse.ArgumentParser, default: str) -> None
 
 
 def _scene_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="selector checkpoint (best.pt or checkpoint.pt of a run)")
+    parser.add_argument(
+        "checkpoint", help="selector checkpoint (best.pt or checkpoint.pt of a run, or zoo:selector/NAME)"
+    )
     parser.add_argument("--data", default=None, help=DATA_HELP)
     parser.add_argument("--split", choices=["val", "train"], default="val", help="scenes of --data (default: val)")
     parser.add_argument("--scene", type=int, default=0, help="index of the (first) scene in the split (default: 0)")
@@ -550,7 +596,24 @@ def add_commands(sub: Any) -> Any:
         "lands on, the detector's box as it is, the classical box from depth, or the scene's true box "
         "(default: detector+depth)",
     )
-    pr.add_argument("--library", default=None, help="with --views: refuse a checkpoint of another library")
+    pr.add_argument(
+        "--frames",
+        default=None,
+        help="a frames folder (frames.json + colour/depth images of calibrated cameras, docs/frames.md; "
+        "vbes scenes export writes one): rank the behaviors for the object in it",
+    )
+    pr.add_argument(
+        "--image-size",
+        type=int,
+        nargs=2,
+        default=[128, 128],
+        metavar=("WIDTH", "HEIGHT"),
+        help="with --frames: resize every view to this (intrinsics with it; default 128 128, the training size)",
+    )
+    pr.add_argument("--picture", default=None, help="with --frames: write a PNG of the views, box and ranking here")
+    pr.add_argument(
+        "--library", default=None, help="with --views or --frames: refuse a checkpoint of another library"
+    )
     pr.add_argument("--top", type=int, default=10, help="behaviors to print (default: 10)")
     pr.add_argument("--num-views", type=int, default=3, help="views of the scene to use (default: 3)")
     pr.add_argument("--device", default="cpu", help="cpu or cuda[:N] (default: cpu)")

@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from vbes.behaviors.zoo import resolve
 from vbes.config import ConfigError, from_dict, to_dict
 from vbes.files import atomic_write_bytes
 from vbes.selector.config import TrainConfig
@@ -48,9 +49,22 @@ def save_checkpoint(
     atomic_write_bytes(Path(path), buf.getvalue())
 
 
+#: The file of a shipped selector in its zoo entry (``zoo:selector/<name>``).
+ZOO_FILE = "selector.pt"
+
+
+def checkpoint_path(path: Path | str) -> Path:
+    """The file a checkpoint argument names: a path, or ``zoo:selector/<name>[/selector.pt]``
+    (a shipped or user zoo entry, :func:`vbes.behaviors.zoo.resolve`); a folder holding a
+    zoo entry's ``selector.pt`` names that file."""
+    found = resolve(str(path))
+    return found / ZOO_FILE if found.is_dir() and (found / ZOO_FILE).is_file() else found
+
+
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Read a selector checkpoint; a missing or foreign file is a one-line ConfigError."""
-    path = Path(path)
+    """Read a selector checkpoint (a path or ``zoo:`` name, :func:`checkpoint_path`); a
+    missing, foreign or newer-format file is a one-line ConfigError."""
+    path = checkpoint_path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such checkpoint")
     try:
@@ -59,7 +73,13 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not a readable checkpoint ({type(err).__name__})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ConfigError(f"{path}: not a vbes selector checkpoint")
-    if payload.get("version") != VERSION:
+    version = payload.get("version")
+    if isinstance(version, int) and version > VERSION:
+        raise ConfigError(
+            f"{path}: written by a newer vbes (checkpoint format version {version}; this vbes reads "
+            f"{VERSION}): upgrade vbes to load it"
+        )
+    if version != VERSION:
         raise ConfigError(f"{path}: version: expected {VERSION}, got {payload.get('version')!r}")
     return payload
 

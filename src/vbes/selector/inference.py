@@ -21,7 +21,9 @@ import numpy as np
 import torch
 from torch.profiler import record_function
 
+from vbes import geometry
 from vbes.config import ConfigError
+from vbes.data.frames import Frames
 from vbes.perception.detector import Boxes, box_from_depth, decode, refine_with_depth
 from vbes.selector.batches import check_views, view_batch
 from vbes.selector.checkpoint import load_net
@@ -31,6 +33,8 @@ from vbes.selector.metrics import choose
 from vbes.selector.model import SelectorNet
 
 BoxSource = Literal["detector", "detector+depth", "depth"]
+#: The image size (width, height) the selectors are trained at: every env's default camera.
+IMAGE_SIZE = (128, 128)
 
 
 @dataclass
@@ -46,6 +50,10 @@ class Prediction:
     latency_ms: float
     choice: str
     """The behavior to run (:func:`vbes.selector.metrics.choose` on the probabilities)."""
+    world_T_box: np.ndarray | None = None
+    """From frames (:meth:`Selector.predict_frames`): the box's frame in the frames' world
+    (origin ``box_center``, axes the table's; ``box_half_extents`` along them); None when the
+    views were already in the selector's frame."""
 
     @property
     def best(self) -> str:
@@ -143,6 +151,15 @@ class Selector:
         latency = 1000.0 * (time.perf_counter() - start)
         box = (np.asarray(center), np.asarray(half))
         return Prediction(ranking, *box, source, detections, latency, self.behaviors[chosen])
+
+    def predict_frames(self, frames: Frames, box_source: BoxSource = "detector+depth") -> Prediction:
+        """:meth:`predict` for frames from files (:func:`vbes.data.frames.read_frames`, read at
+        :data:`IMAGE_SIZE`): the views are moved into the table frame the selector was trained
+        in, and the box comes back in the frames' world (``box_center``, ``world_T_box``)."""
+        item, world_T_sel = frames.in_table_frame(np.asarray(self.net.config.table_top_center))
+        pred = self.predict(item, box_source=box_source)
+        center = geometry.transform_points(world_T_sel, np.asarray(pred.box_center, dtype=np.float64)[None])[0]
+        return replace(pred, box_center=center, world_T_box=geometry.make_transform(world_T_sel[:3, :3], center))
 
     @property
     def _table_z(self) -> float:

@@ -112,3 +112,48 @@ def write_pictures(net: SelectorNet, config: TrainConfig, items: list[dict[str, 
         atomic_write_bytes(path, scene_picture(net, config, item, seed=n))
         paths.append(path)
     return paths
+
+
+def prediction_picture(item: dict[str, Any], pred: Any, top: int = 10) -> bytes:
+    """PNG bytes: each input view with the found box drawn on it (its 12 projected edges) and
+    the ``top`` behaviors' success probabilities, the choice marked. ``item`` holds the views
+    (rgb, intrinsics, world_T_cam) in the frame of ``pred``'s box (a
+    :class:`vbes.selector.inference.Prediction`: ``world_T_box`` or else an axis-aligned box)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vbes import geometry
+
+    half = np.asarray(pred.box_half_extents, dtype=np.float64)
+    pose = pred.world_T_box if pred.world_T_box is not None else geometry.make_transform(np.eye(3), pred.box_center)
+    corners = geometry.transform_points(pose, geometry.box_corners(np.zeros(3), half))
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+    views = len(item["rgb"])
+    fig, axes = plt.subplots(1, views + 1, figsize=(3.0 * views + 5.0, 3.2), squeeze=False)
+    for ax, rgb, K, world_T_cam in zip(axes[0], item["rgb"], item["intrinsics"], item["world_T_cam"], strict=False):
+        ax.imshow(rgb)
+        uvz = geometry.project(np.asarray(K, float), np.asarray(world_T_cam, float), corners)
+        if np.all(uvz[:, 2] > 0) and half.any():
+            for a, b in edges:
+                ax.plot(uvz[[a, b], 0] - 0.5, uvz[[a, b], 1] - 0.5, color="yellow", linewidth=1.2)
+        ax.set_xlim(-0.5, rgb.shape[1] - 0.5)
+        ax.set_ylim(rgb.shape[0] - 0.5, -0.5)
+        ax.axis("off")
+    ax = axes[0, -1]
+    shown = pred.ranking[:top]
+    if pred.choice not in {name for name, _ in shown}:  # chosen within the margin, below the top
+        shown = shown + [r for r in pred.ranking if r[0] == pred.choice]
+    shown = shown[::-1]
+    colours = ["tab:green" if name == pred.choice else "tab:grey" for name, _ in shown]
+    ax.barh([name for name, _ in shown], [p for _, p in shown], color=colours)
+    ax.set_xlim(0, 1)
+    ax.tick_params(labelsize=7)
+    ax.set_title(f"success probability (choice: {pred.choice})", fontsize=8)
+    fig.suptitle(f"box from {pred.box_source}; {pred.latency_ms:.0f} ms", fontsize=9)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return buf.getvalue()

@@ -163,3 +163,64 @@ def _commit() -> str | None:
     except OSError:
         return None
     return res.stdout.strip() or None
+
+
+#: What a selector run folder must hold to enter the zoo, and the validation figures its card keeps.
+SELECTOR_FILES = ("best.pt", "config.json", "summary.json")
+SELECTOR_FIGURES = ("scenes", "auc", "selection", "selection_object_interval", "oracle", "trained_single")
+SELECTOR_FIGURES += ("trained_single_name", "best_single", "best_single_name", "view_invariance", "refined_iou")
+
+
+def add_selector(
+    run_dir: Path,
+    name: str,
+    command: str,
+    data: str,
+    commit: str | None = None,
+    zoo: Path | None = None,
+) -> Path:
+    """Copy a finished ``vbes train selector`` run into the zoo as ``selector/<name>/``
+    (``selector.pt`` = its best.pt, config.json, summary.json and card.json: library with its
+    digest, the training ``command`` and ``data``, the validation figures best.pt was kept for,
+    and the ``commit`` that trained it, default this checkout's); returns the entry folder.
+    ``zoo:selector/<name>`` then loads it wherever a checkpoint path is taken."""
+    from vbes.selector.checkpoint import VERSION, ZOO_FILE, load_checkpoint
+
+    run_dir = Path(run_dir)
+    missing = [f for f in SELECTOR_FILES if not (run_dir / f).is_file()]
+    if missing:
+        raise ConfigError(f"{run_dir}: not a finished vbes train selector run (missing {', '.join(missing)})")
+    if not name or "/" in name or name.startswith("."):
+        raise ConfigError(f"--name: expected a folder name for the entry, got {name!r}")
+    payload = load_checkpoint(run_dir / "best.pt")
+    summary = read_json(run_dir / "summary.json")
+    metrics = payload.get("metrics") or summary.get("best", {}).get("metrics", {})
+    card = {
+        "name": name,
+        "kind": "selector",
+        "library": payload["library"]["name"],
+        "behaviors": len(payload["library"]["behaviors"]),
+        "library_digest": payload["library"].get("digest"),
+        "checkpoint_format": VERSION,
+        "preset": summary.get("preset"),
+        "parameters": summary.get("parameters"),
+        "steps": summary.get("steps"),
+        "data": data,
+        "data_use": summary.get("data_use"),
+        "command": command,
+        "validation": {k: metrics[k] for k in SELECTOR_FIGURES if k in metrics},
+        "vbes_commit": commit or _commit(),
+    }
+    root = writable_zoo(Path(zoo) if zoo is not None else zoo_dir())
+    dest = root / "selector" / name
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    shutil.copy2(run_dir / "best.pt", tmp / ZOO_FILE)
+    for f in SELECTOR_FILES[1:]:
+        shutil.copy2(run_dir / f, tmp / f)
+    atomic_write_bytes(tmp / "card.json", json.dumps(card, indent=1).encode())
+    if dest.exists():
+        shutil.rmtree(dest)
+    tmp.replace(dest)
+    return dest
