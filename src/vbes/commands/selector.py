@@ -611,9 +611,7 @@ def add_commands(sub: Any) -> Any:
         help="with --frames: resize every view to this (intrinsics with it; default 128 128, the training size)",
     )
     pr.add_argument("--picture", default=None, help="with --frames: write a PNG of the views, box and ranking here")
-    pr.add_argument(
-        "--library", default=None, help="with --views or --frames: refuse a checkpoint of another library"
-    )
+    pr.add_argument("--library", default=None, help="with --views or --frames: refuse a checkpoint of another library")
     pr.add_argument("--top", type=int, default=10, help="behaviors to print (default: 10)")
     pr.add_argument("--num-views", type=int, default=3, help="views of the scene to use (default: 3)")
     pr.add_argument("--device", default="cpu", help="cpu or cuda[:N] (default: cpu)")

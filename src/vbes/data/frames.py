@@ -114,7 +114,7 @@ def _read_color(path: Path, where: str) -> np.ndarray:
         raise ConfigError(f"{path}: not a readable image ({err})") from None
 
 
-def _read_depth(path: Path, scale: Any, where: str) -> np.ndarray:
+def _read_depth(path: Path, scale: float, where: str) -> np.ndarray:
     from PIL import Image
 
     if path.suffix.lower() not in DEPTH_SUFFIXES:
@@ -130,11 +130,6 @@ def _read_depth(path: Path, scale: Any, where: str) -> np.ndarray:
             raise ConfigError(f"{path}: expected an H x W float array of metres, got {depth.dtype} {depth.shape}")
         depth = depth.astype(np.float32)
     else:
-        if not isinstance(scale, int | float) or isinstance(scale, bool) or not 0 < scale < 1:
-            raise ConfigError(
-                f"{where.rsplit('.', 1)[0]}.depth_scale: expected metres per unit of the 16-bit PNG in (0, 1) "
-                f"(0.001 for millimetres), got {scale!r}"
-            )
         try:
             with Image.open(path) as im:
                 raw = np.asarray(im)
@@ -175,7 +170,9 @@ def _pose(raw: Any, where: str) -> np.ndarray:
     pose = np.asarray(raw, dtype=np.float64) if isinstance(raw, list) else None
     if pose is None or pose.shape != (4, 4) or not geometry.is_rigid(pose, tol=1e-4):
         shown = np.round(pose, 4).tolist() if pose is not None and pose.shape == (4, 4) else raw
-        raise ConfigError(f"{where}: expected a rigid 4 x 4 transform (rotation with det +1, last row 0 0 0 1), got {shown}")
+        raise ConfigError(
+            f"{where}: expected a rigid 4 x 4 transform (rotation with det +1, last row 0 0 0 1), got {shown}"
+        )
     return pose
 
 
@@ -202,8 +199,16 @@ def _read_view(folder: Path, manifest: Path, i: int, raw: Any, size: tuple[int, 
         raise ConfigError(f"{where}: missing {', '.join(missing)}")
     K, (w, h), dist = _intrinsics(raw["intrinsics"], f"{where}.intrinsics")
     pose = _pose(raw["world_T_cam"], f"{where}.world_T_cam")
+    scale = raw.get("depth_scale")
+    if str(raw["depth"]).lower().endswith(".png") and (
+        not isinstance(scale, int | float) or isinstance(scale, bool) or not 0 < scale < 1
+    ):
+        raise ConfigError(
+            f"{where}.depth_scale: expected metres per unit of the 16-bit PNG in (0, 1) (0.001 for millimetres), "
+            f"got {scale!r}"
+        )
     rgb = _read_color(folder / str(raw["color"]), f"views[{i}].color")
-    depth = _read_depth(folder / str(raw["depth"]), raw.get("depth_scale"), f"views[{i}].depth")
+    depth = _read_depth(folder / str(raw["depth"]), float(scale or 0.0), f"views[{i}].depth")
     for key, shape in (("color", rgb.shape[:2]), ("depth", depth.shape)):
         if shape != (h, w):
             raise ConfigError(
@@ -227,7 +232,8 @@ def _fit_table(points: np.ndarray, cams: np.ndarray, center: np.ndarray, where: 
         normal, offset = -normal, -offset
     if inliers.mean() < 0.2:
         raise ConfigError(
-            f"{where}: no dominant plane in the depth ({inliers.mean():.0%} of points on the best one); give table_normal"
+            f"{where}: no dominant plane in the depth ({inliers.mean():.0%} of points on the best one); "
+            "give table_normal"
         )
     return normal, center - (center @ normal - offset) * normal
 
@@ -238,7 +244,9 @@ def _workspace(raw: Any, where: str) -> Workspace:
     center = _vector(raw["table_center"], 3, f"{where}.table_center")
     normal = _vector(raw["table_normal"], 3, f"{where}.table_normal") if raw.get("table_normal") is not None else None
     x_axis = _vector(raw["x_axis"], 3, f"{where}.x_axis") if raw.get("x_axis") is not None else None
-    ws = Workspace(center, normal if normal is not None else np.zeros(3), x_axis, "given" if normal is not None else "ransac")
+    ws = Workspace(
+        center, normal if normal is not None else np.zeros(3), x_axis, "given" if normal is not None else "ransac"
+    )
     if normal is not None:
         try:
             ws.world_T_table()
@@ -273,9 +281,13 @@ def read_frames(folder: Path | str, size: tuple[int, int] | None = None) -> Fram
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ConfigError(f"{manifest}: not readable JSON ({err})") from None
     if not isinstance(raw, dict) or raw.get("format") != FORMAT:
-        raise ConfigError(f"{manifest}: format: expected {FORMAT!r}, got {raw.get('format') if isinstance(raw, dict) else raw!r}")
+        raise ConfigError(
+            f"{manifest}: format: expected {FORMAT!r}, got {raw.get('format') if isinstance(raw, dict) else raw!r}"
+        )
     if raw.get("version") != VERSION:
-        raise ConfigError(f"{manifest}: version: expected {VERSION} (this vbes reads {VERSION}), got {raw.get('version')!r}")
+        raise ConfigError(
+            f"{manifest}: version: expected {VERSION} (this vbes reads {VERSION}), got {raw.get('version')!r}"
+        )
     views = raw.get("views")
     if not isinstance(views, list) or not views:
         raise ConfigError(f"{manifest}: views: expected a non-empty list of views")
@@ -304,7 +316,9 @@ def _png_bytes(array: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def write_frames(folder: Path | str, frames: Frames, depth_format: DepthFormat = "png16", overwrite: bool = False) -> Path:
+def write_frames(
+    folder: Path | str, frames: Frames, depth_format: DepthFormat = "png16", overwrite: bool = False
+) -> Path:
     """Write ``frames`` as a frames folder, atomically: the files go to a temporary folder
     beside it that is renamed into place, so a reader never sees half a folder. An existing
     folder is refused unless ``overwrite``."""
