@@ -74,7 +74,21 @@ def _train_config(args: argparse.Namespace):
     """The TrainConfig of a ``vbes train selector`` command line: --preset, --config, the flags."""
     from vbes.selector.config import preset
 
-    return TRAIN_FLAGS.build(args, preset(args.preset), args.config, "train")
+    config = TRAIN_FLAGS.build(args, preset(args.preset), args.config, "train")
+    if getattr(args, "sensor_noise", None):
+        from dataclasses import replace
+
+        from vbes.sim.sensors import sensor_noise
+
+        config = replace(config, sensor_noise=sensor_noise(args.sensor_noise))
+    return config
+
+
+SENSOR_NOISE_HELP = (
+    "the input views as a real RGB-D camera would give them (vbes.sim.sensors): a preset (none, depth, "
+    "colour, calib1 = 1 cm / 1 deg, calib2 = 2 cm / 2 deg, all1, all2 = depth + colour + calib1 / calib2), a "
+    "JSON file or inline JSON of SensorNoiseConfig fields"
+)
 
 
 def _cmd_train_selector(args: argparse.Namespace) -> int:
@@ -374,10 +388,14 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
     data = open_data(args.data, config.views_per_scene, config.val_fraction, config.seed, False, test_set=True)
     check_library(payload, data.behaviors, data.library, path, data.digest)
     source = {"val": data.val, "train": data.train, "all": Concat([data.train, data.val])}[args.split]
-    metrics = validate(net, source, config, args.scenes)
+    from vbes.sim.sensors import sensor_noise
+
+    noise = sensor_noise(args.sensor_noise)
+    metrics = validate(net, source, config, args.scenes, sensor_noise=noise)
     n = metrics.get("selection_scenes") or 0
     what = {"val": "held-out", "train": "training", "all": "(all)"}[args.split]
-    print(f"{path} (step {payload.get('step')}) on {metrics['scenes']} {what} scenes of {args.data}")
+    seen = f"; views with sensor noise {args.sensor_noise}" if noise is not None else ""
+    print(f"{path} (step {payload.get('step')}) on {metrics['scenes']} {what} scenes of {args.data}{seen}")
     if config.choice_margin > 0 and net.behavior_prior is not None:
         print(f"  choice: of the behaviors within {config.choice_margin} of the top, the most successful in training")
     if n:
@@ -407,6 +425,7 @@ def _cmd_selector_validate(args: argparse.Namespace) -> int:
             )
     if args.json:
         record = {"checkpoint": str(path), "step": payload.get("step"), "data": args.data, "split": args.split}
+        record["sensor_noise"] = args.sensor_noise
         body = {**record, "config": to_dict(config), "metrics": metrics}
         atomic_write_bytes(Path(args.json), json.dumps(body, indent=1).encode())
         print(f"figures: {args.json}")
@@ -516,6 +535,7 @@ def add_train_selector(train_sub: Any) -> argparse.ArgumentParser:
     _run_folder_options(tr)
     tr.add_argument("--init", default=None, help="warm-start from this checkpoint (new behaviors get new keys)")
     TRAIN_FLAGS.add_to(tr)
+    tr.add_argument("--sensor-noise", default=None, help=SENSOR_NOISE_HELP + " (default: none; overrides --config's)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument(
         "--ddp",
@@ -646,6 +666,7 @@ def add_commands(sub: Any) -> Any:
     val.add_argument("--json", default=None, help="also write the figures, checkpoint and config to this file")
     val.add_argument("--by-object", action="store_true", help="also print a row of figures per object")
     _choice_margin_option(val, "the checkpoint's")
+    val.add_argument("--sensor-noise", default=None, help=SENSOR_NOISE_HELP + " (default: none)")
     _threads_option(val)
     val.set_defaults(func=_cmd_selector_validate)
     pic = sel_sub.add_parser(

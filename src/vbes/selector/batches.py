@@ -11,7 +11,7 @@ rigid extrinsics): bad input is a one-line :class:`ConfigError` naming it.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +22,7 @@ from torch import Tensor
 from vbes import geometry
 from vbes.config import ConfigError
 from vbes.selector.items import DataSplits, SceneSource, scene_center
+from vbes.sim.sensors import SensorNoiseConfig, corrupt_views
 
 if TYPE_CHECKING:
     pass
@@ -82,6 +83,26 @@ class SceneBatch:
             move(self.label_mask),
             move(self.others),
         )
+
+
+def corrupt_view_batch(views: ViewBatch, noise: SensorNoiseConfig, rng: np.random.Generator) -> ViewBatch:
+    """``views`` as a real camera would give them (:func:`vbes.sim.sensors.corrupt_views`),
+    each item's views drawn from ``rng`` in order."""
+    rgb = views.rgb.permute(0, 1, 3, 4, 2).cpu().numpy()
+    depth, poses = views.depth.cpu().numpy(), views.world_T_cam.cpu().numpy()
+    out = [corrupt_views(rgb[b], depth[b], poses[b], noise, rng) for b in range(len(depth))]
+    new_rgb, new_depth, new_pose = (torch.from_numpy(np.stack(parts)) for parts in zip(*out, strict=True))
+    new_rgb = new_rgb.permute(0, 1, 4, 2, 3).to(views.rgb)
+    return ViewBatch(new_rgb, new_depth.to(views.depth), views.K, new_pose.to(views.world_T_cam))
+
+
+def corrupt_inputs(batch: SceneBatch, noise: SensorNoiseConfig | None, rng: np.random.Generator) -> SceneBatch:
+    """The batch with its input views (and the second input set) as a real camera would give
+    them; the occupancy targets and the held-out query view stay as rendered."""
+    if noise is None:
+        return batch
+    others = None if batch.others is None else corrupt_view_batch(batch.others, noise, rng)
+    return replace(batch, inputs=corrupt_view_batch(batch.inputs, noise, rng), others=others)
 
 
 def check_views(

@@ -34,6 +34,7 @@ from vbes.perception.encoder2d import Crops2DConfig
 from vbes.perception.grnn import GridConfig, GRNNConfig
 from vbes.perception.heads import ViewConfig
 from vbes.sim.scene import SceneConfig
+from vbes.sim.sensors import SensorNoiseConfig
 
 Mode = Literal["joint", "pretrain", "keys"]
 
@@ -135,6 +136,10 @@ class TrainConfig:
     """Std (metres) of Gaussian noise added per axis to each training sample's crop centre
     (the detector still learns the true box): keys that tolerate the detector's centre
     errors (median ~1 cm on held-out objects); 0: crops at the true centres (the paper)."""
+    sensor_noise: SensorNoiseConfig | None = None
+    """Train on the input views as a real RGB-D camera would give them (depth noise, holes,
+    colour jitter, calibration error: :mod:`vbes.sim.sensors`), drawn anew per step; the
+    occupancy and view targets stay the simulator's. None: the rendered views as they are."""
     mirror: Literal["off", "on", "auto"] = "off"
     """on: mirror each training scene through the vertical x-z plane of the table centre with
     probability 1/2 (views, box, and the labels of each behavior's mirror image; twice the
@@ -213,6 +218,8 @@ class TrainConfig:
         margin = self.choice_margin
         require(0 <= margin < 1, "choice_margin", "a probability margin in [0, 1)", margin)
         require(self.crop_jitter >= 0, "crop_jitter", "a std >= 0 (metres)", self.crop_jitter)
+        if self.sensor_noise is not None:
+            self.sensor_noise.validate("sensor_noise")
         require(self.steps >= 1, "steps", "an integer >= 1", self.steps)
         for name in ("val_every", "checkpoint_every", "log_every"):
             require(getattr(self, name) >= 1, name, "an integer >= 1", getattr(self, name))

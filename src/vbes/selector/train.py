@@ -54,6 +54,7 @@ from vbes.selector.batches import (
     SceneBatch,
     behavior_prior,
     collate,
+    corrupt_inputs,
     mirror_item,
     object_weights,
     set_epoch,
@@ -365,6 +366,7 @@ class _Run:
         batch = to_batch(
             collate(scenes), config.input_views, config.target_views, rng, others=config.view_consistency, rows=rows
         )
+        batch = corrupt_inputs(batch, config.sensor_noise, np.random.default_rng([config.seed, step, 13, first]))
         noise = None
         if config.crop_jitter > 0:
             noise = torch.as_tensor(rng.normal(0.0, config.crop_jitter, size=(config.batch_size, 3))[first:last])

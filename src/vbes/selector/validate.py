@@ -18,10 +18,19 @@ from torch import Tensor
 from vbes.perception.detector import Boxes, box_from_depth, box_iou, decode, refine_with_depth
 from vbes.perception.grnn import SceneFeatures
 from vbes.perception.heads import occupancy_iou
-from vbes.selector.batches import SceneBatch, SceneSource, collate, to_batch, view_batch
+from vbes.selector.batches import (
+    SceneBatch,
+    SceneSource,
+    collate,
+    corrupt_inputs,
+    corrupt_view_batch,
+    to_batch,
+    view_batch,
+)
 from vbes.selector.config import TrainConfig
 from vbes.selector.metrics import average_precision, choose, roc_auc, selection
 from vbes.selector.model import SelectorNet, losses
+from vbes.sim.sensors import SensorNoiseConfig
 from vbes.stats import object_bootstrap
 
 DETECTION_IOU = 0.25
@@ -79,12 +88,19 @@ def _boxes(net: SelectorNet, out: Any, batch: SceneBatch, sums: dict, detections
 
 
 @torch.no_grad()
-def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: int | None = None) -> dict[str, Any]:
+def validate(
+    net: SelectorNet,
+    data: SceneSource,
+    config: TrainConfig,
+    limit: int | None = None,
+    sensor_noise: SensorNoiseConfig | None = None,
+) -> dict[str, Any]:
     """Loss terms, ROC-AUC, selection success (GT, detected, detected + depth-refined and depth
     boxes) against oracle / best single / random, detector IoU and AP@0.25, occupancy IoU, view
     L2, view invariance (the same choice from a disjoint set of views; and the same stored
     outcome of it). Choices follow ``config.choice_margin`` and the net's prior; selection and
-    view invariance of the plain argmax are reported beside them."""
+    view invariance of the plain argmax are reported beside them. ``sensor_noise``: the input
+    views (both draws) as a real camera would give them, from a generator fixed per batch."""
     was_training = net.training
     device = next(net.parameters()).device
     net.eval()
@@ -102,7 +118,12 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
     for start in range(0, n, step):
         collated = collate([data[i] for i in range(start, min(n, start + step))])
         rng = np.random.default_rng([config.seed, 7, start])
-        batch = to_batch(collated, config.input_views, config.target_views, rng, config.use_labels).to(device)
+        batch = to_batch(collated, config.input_views, config.target_views, rng, config.use_labels)
+        other = _other_views(collated, batch, config.input_views, rng)  # views the inputs do not use
+        noise_rng = np.random.default_rng([config.seed, 11, start])
+        batch = corrupt_inputs(batch, sensor_noise, noise_rng).to(device)
+        if other is not None:
+            other = (other if sensor_noise is None else corrupt_view_batch(other, sensor_noise, noise_rng)).to(device)
         out = net.forward_batch(batch, "joint")
         for k, v in losses(net, out, batch, config.loss).items():
             sums[f"loss/{k}"].append(float(v))
@@ -117,7 +138,6 @@ def validate(net: SelectorNet, data: SceneSource, config: TrainConfig, limit: in
         probs["gt"].append(torch.sigmoid(out.logits).cpu().numpy())
         for source, at in _boxes(net, out, batch, sums, detections).items():
             probs[source].append(torch.sigmoid(net.score(scene, at)).cpu().numpy())
-        other = _other_views(collated, batch, config.input_views, rng)
         if other is not None:
             again = torch.sigmoid(net.score(net.encode(other), gt_c)).cpu().numpy()
             first, second = rule(probs["gt"][-1]), rule(again)

@@ -13,6 +13,7 @@ import numpy as np
 
 from vbes import geometry
 from vbes.config import ConfigError, require
+from vbes.sim.sensors import SensorNoiseConfig
 
 MAX_IMAGE_SIZE = 1024
 
@@ -61,6 +62,9 @@ class CameraRigConfig:
     jitter_distance: float = 0.0
     segmentation: bool = False
     """Also render a mask of the object's pixels for every view."""
+    noise: SensorNoiseConfig | None = None
+    """What a real RGB-D camera does to the views (depth noise and holes, colour jitter,
+    calibration error: :mod:`vbes.sim.sensors`); None: the views as rendered."""
 
     def view_specs(self) -> list[ViewSpec]:
         if self.views is not None:

@@ -30,6 +30,7 @@ from vbes.sim.appearance import AppearanceConfig
 from vbes.sim.cameras import Camera, CameraRig, CameraRigConfig
 from vbes.sim.render import MultiViewRenderer, View
 from vbes.sim.scene import FINGER_RANGE, GRIP_OFFSET, SceneConfig, SceneModel, build_scene
+from vbes.sim.sensors import episode_rng, sense
 
 #: Name and length of each part of the flat ``observation`` vector, in order.
 OBS_LAYOUT: tuple[tuple[str, int], ...] = (
@@ -206,6 +207,7 @@ class TabletopEnv(gym.Env):
         self.config = cfg
         self.render_mode = render_mode
         self.rig = CameraRig(cfg.cameras, cfg.scene.table_top_center)
+        self._sensor: tuple[Any, Any] = (None, None)  # the noise model and its episode generator
         self.objects = list(objects) if objects is not None else default_objects()
         if not self.objects:
             raise ConfigError("objects: expected at least one object, got an empty list")
@@ -315,6 +317,8 @@ class TabletopEnv(gym.Env):
     # ------------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        noise = self.config.cameras.noise
+        self._sensor = (noise, episode_rng(self.np_random) if noise is not None else None)
         options = dict(options or {})
         rng = self.np_random
         obj = options.pop("object", None)
@@ -636,7 +640,7 @@ class TabletopEnv(gym.Env):
         seg = self.config.cameras.segmentation if segmentation is None else segmentation
         pairs = [(int(scene.rig_cameras[i]), cam) for i, cam in cams]
         segment = scene.object_visual_geom if seg else None
-        return self.renderer.render(d, pairs, segment_geom=segment, lamp=self.rig.cameras[0])
+        return sense(self.renderer.render(d, pairs, segment_geom=segment, lamp=self.rig.cameras[0]), *self._sensor)
 
     def render_cameras(self, cameras: list[Camera]) -> list[View]:
         """Render arbitrary cameras (e.g. of another rig) at the current state, through this
@@ -661,7 +665,7 @@ class TabletopEnv(gym.Env):
             scene.model.cam_fovy[mid] = cam.fovy_deg
             pairs.append((mid, cam))
         mujoco.mj_camlight(scene.model, d)
-        views = self.renderer.render(d, pairs, lamp=self.rig.cameras[0])
+        views = sense(self.renderer.render(d, pairs, lamp=self.rig.cameras[0]), *self._sensor)
         m.cam_pos[slots], m.cam_quat[slots], m.cam_fovy[slots] = saved  # the slots as they were
         mujoco.mj_camlight(m, d)
         return views

@@ -52,6 +52,7 @@ from vbes.sim.panda import (
 )
 from vbes.sim.render import MultiViewRenderer, View
 from vbes.sim.scene import add_rig_cameras
+from vbes.sim.sensors import episode_rng, sense
 
 HIDDEN_GROUP = 3
 #: Collision bits: 1 robot / grip hull / rigid items, 2 particles and what holds them.
@@ -387,6 +388,7 @@ class TransportEnv(gym.Env):
         for item in self.items:
             item.validate()
         self.rig = CameraRig(cfg.cameras, cfg.scene.workspace_center)
+        self._sensor: tuple[Any, Any] = (None, None)  # the noise model and its episode generator
         self.ik = PandaIK(cfg.panda, cfg.scene.base_pos)
         self._goal = cfg.scene.plate_center
         self._home = np.array([cfg.gripper_home[0], cfg.gripper_home[1], cfg.scene.table_height + cfg.gripper_home[2]])
@@ -438,6 +440,8 @@ class TransportEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        noise = self.config.cameras.noise
+        self._sensor = (noise, episode_rng(self.np_random) if noise is not None else None)
         options = dict(options or {})
         rng = self.np_random
         item = options.pop("item", None)
@@ -644,7 +648,7 @@ class TransportEnv(gym.Env):
                 s.model.cam_quat[s.rig_cameras[i]] = geometry.opencv_to_mujoco_quat(cam.world_T_cam)
             mujoco.mj_camlight(s.model, d)
         pairs = [(int(s.rig_cameras[i]), cam) for i, cam in cams]
-        return self.renderer.render(d, pairs, lamp=self.rig.cameras[0])
+        return sense(self.renderer.render(d, pairs, lamp=self.rig.cameras[0]), *self._sensor)
 
     def render_cameras(self, cameras: list[Camera]) -> list[View]:
         """Render arbitrary cameras (another rig's) at the current state through this rig's camera
@@ -668,7 +672,7 @@ class TransportEnv(gym.Env):
             m.cam_fovy[slots[i]] = cam.fovy_deg
             pairs.append((int(slots[i]), cam))
         mujoco.mj_camlight(m, d)  # the cameras' world poses in the data follow the model's
-        views = self.renderer.render(d, pairs, lamp=self.rig.cameras[0])
+        views = sense(self.renderer.render(d, pairs, lamp=self.rig.cameras[0]), *self._sensor)
         m.cam_pos[slots], m.cam_quat[slots], m.cam_fovy[slots] = saved
         mujoco.mj_camlight(m, d)
         return views
