@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from vbes.commands import baselines, bench, data, demo, errors, evaluation, library, objects, selector
+from vbes.commands import baselines, bench, data, demo, errors, evaluation, library, objects, robot, selector
 from vbes.config import ConfigError
 
 
@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_commands(sub)  # evaluate, reproduce
     objects.add_commands(sub)  # objects
     library.add_commands(sub)  # library, library zoo
+    robot.add_commands(sub)  # run
     return parser
 
 

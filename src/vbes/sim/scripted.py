@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from vbes import geometry
 from vbes.sim.env import AbstractState, ControlConfig, TabletopEnv
 
 
@@ -44,3 +45,20 @@ def pose_action(
 def servo_action(env: TabletopEnv, state: AbstractState, pos: np.ndarray, *args: float, **kwargs: float) -> np.ndarray:
     """:func:`pose_action` with the env's control settings."""
     return pose_action(env.config.control, state, pos, *args, **kwargs)
+
+
+def action_target(
+    control: ControlConfig, state: AbstractState, action: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """What an action commands from ``state`` under ``control``, the inverse of
+    :func:`pose_action`: the end-effector target position, its 3 x 3 rotation, and the fingers
+    (1 open, 0 closed). This is what a robot that is not the simulator needs from a behavior."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    pos = np.asarray(state.grip_pos, dtype=np.float64) + a[:3] * control.max_dpos
+    fingers = 0.0 if control.block_fingers else float((a[-1] + 1.0) / 2.0)
+    if control.orientation == "fixed":
+        return pos, geometry.gripper_rotation(control.fixed_yaw, math.pi / 2, 0.0), fingers
+    if control.orientation == "absolute":
+        yaw, elevation, roll = a[3] * math.pi, (a[4] + 1.0) * math.pi / 4, a[5] * math.pi
+        return pos, geometry.gripper_rotation(yaw, elevation, roll), fingers
+    raise ValueError("action_target: delta orientation control is not supported by this helper")
