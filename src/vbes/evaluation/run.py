@@ -14,6 +14,7 @@ from vbes.config import ConfigError, to_dict
 from vbes.evaluation.online import EvalConfig, run_rollouts
 from vbes.evaluation.policies import DEFAULT_POLICIES, PolicyContext, make_policy, score
 from vbes.evaluation.report import write_report
+from vbes.selector.checkpoint import checkpoint_path
 
 
 def training_success(store: str | os.PathLike, behaviors: list[str]) -> dict[str, float]:
@@ -43,9 +44,11 @@ def evaluate(
     ``checkpoints`` names further models by policy (the selector ablations)."""
     start = time.perf_counter()
     out = Path(out)
-    if selector is not None and not Path(selector).is_file():
-        raise ConfigError(f"selector: no checkpoint at {selector}")
-    checkpoints = {k: Path(v) for k, v in (checkpoints or {}).items()}
+    if selector is not None:  # a path or a zoo name (zoo:selector/grasp)
+        selector = checkpoint_path(selector)
+        if not selector.is_file():
+            raise ConfigError(f"selector: no checkpoint at {selector}")
+    checkpoints = {k: checkpoint_path(v) for k, v in (checkpoints or {}).items()}
     for name, path in checkpoints.items():
         if not path.is_file():
             raise ConfigError(f"checkpoint {name}: no checkpoint at {path}")
