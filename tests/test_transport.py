@@ -410,3 +410,18 @@ def test_the_transport_table_has_no_abstract_3d_row() -> None:
     assert "abstract-3d" not in table_policies("transport")
     assert table_policies("grasp") == list(TABLE_POLICIES)
     assert {"vbes", "abstract-3d-image", "random", "best-single"} <= set(table_policies("transport"))
+
+
+def test_transport_imitation_is_behavior_cloning_alone_and_its_teachers_refuse_feedback():
+    from vbes.pipeline.scales import scale_of
+
+    assert scale_of("transport", "small").imitation.dagger_iterations == 0
+    assert scale_of("grasp", "small").imitation.dagger_iterations == 1
+    env = gym.make("vbes/Transport-v0", config={"cameras": {"views_per_episode": 1}}, disable_env_checker=True)
+    env.reset(seed=0)
+    behavior = build_library(library_spec("transport-26"))[0]
+    state = env.unwrapped.abstract_state()
+    behavior.reset(state, env.unwrapped.config.control)
+    with pytest.raises(ConfigError, match=r"transport behaviors give no feedback on states they did not drive"):
+        behavior.feedback(state)
+    env.close()

@@ -24,7 +24,7 @@ import numpy as np
 
 from vbes import geometry
 from vbes.behaviors.base import Behavior, BehaviorSpec, LibrarySpec, register
-from vbes.config import require
+from vbes.config import ConfigError, require
 from vbes.sim.env import AbstractState, ControlConfig
 from vbes.sim.transport import transport_action
 
@@ -113,6 +113,15 @@ class TransportController(Behavior):
     @property
     def done(self) -> bool:
         return getattr(self, "phase", "") == "done"
+
+    def feedback(self, state: AbstractState) -> np.ndarray:
+        """Refused: the phases (grasped? over the plate? tilted how far?) are not read off a
+        state this behavior did not drive, so a DAgger teacher's labels would be its own
+        trajectory's, not the learner's state's. Transport's imitation baseline is BC alone."""
+        raise ConfigError(
+            f"behavior {self.name!r}: transport behaviors give no feedback on states they did not drive "
+            "(DAgger needs it); train the transport imitation baselines with dagger_iterations 0"
+        )
 
     def _next(self, phase: str) -> None:
         self.phase, self.steps_in_phase = phase, 0

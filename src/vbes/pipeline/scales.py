@@ -72,6 +72,10 @@ IMITATION: dict[str, dict[str, Any]] = {
     "small": {"dagger_iterations": 1, "epochs": 20, "batch_size": 256, "image_size": 48, "threads": 2},
     "paper": {},
 }
+#: Tasks whose imitation baselines are behavior cloning alone, the paper's Image baseline: the
+#: transport behaviors have no teacher that labels states a learner visits (their
+#: ``feedback`` refuses), so DAgger has nothing to aggregate.
+BC_ONLY: frozenset[str] = frozenset({"transport"})
 #: Grasp's Abstract 3D budget per scale. It learns from the demonstrations by an unfiltered BC
 #: term: with the Q-filter on (bc_alpha 2.5) it stayed at 0.0 success for 30k steps; without it
 #: (bc_alpha 0.2) it reached 0.275 on its training configurations after 8k (BENCHMARKS.md).
@@ -117,6 +121,7 @@ def build(task: str, name: str) -> Scale:
     catalogue, behaviors, scenes, episodes, fields = PLANS[task, name]
     base = BASE.get(name, name)
     selector = override(preset(base), **SELECTOR[base][0], **fields)
+    bc_only = {"dagger_iterations": 0} if task in BC_ONLY else {}
     abstract_3d = None
     if task == "grasp":
         from vbes.workflows.push_training import PushTrainConfig
@@ -130,7 +135,7 @@ def build(task: str, name: str) -> Scale:
         scenes_per_configuration=scenes,
         selector=selector,
         ablations=override(selector, **SELECTOR[base][1]),
-        imitation=from_dict(ImitationConfig, IMITATION[base], "imitation"),
+        imitation=from_dict(ImitationConfig, {**IMITATION[base], **bc_only}, "imitation"),
         episodes_per_configuration=episodes,
         abstract_3d=abstract_3d,
         real_rows=REAL_ROWS.get((task, name), ()),
