@@ -389,3 +389,18 @@ def test_a_store_path_under_a_file_or_at_the_working_folder_is_one_line(tmp_path
             _store_path(Path(where))
     assert _store_path(Path("link")) == (tmp_path / "empty").resolve()  # a link to an empty folder is its target
     assert _store_path(Path("new/store")) == (tmp_path / "new" / "store").resolve()
+
+
+def test_a_store_of_an_env_config_before_a_new_field_compares_as_its_default():
+    from vbes.config import to_dict
+    from vbes.data.store import _with_new_defaults, first_difference
+    from vbes.sim.env import grasp_config
+
+    now = to_dict(grasp_config())
+    before = {**now, "cameras": {k: v for k, v in now["cameras"].items() if k != "noise"}}
+    assert first_difference(before, now, "env") is not None  # as written, the new key differs
+    assert first_difference(_with_new_defaults("env", before), now, "env") is None
+    other = {**before, "cameras": {**before["cameras"], "width": 64}}
+    assert "env.cameras.width: 64 in the store, asked 128" in first_difference(
+        _with_new_defaults("env", other), now, "env"
+    )

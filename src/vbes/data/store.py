@@ -28,7 +28,7 @@ from zarr.codecs import BloscCodec, BloscShuffle, Crc32cCodec
 from zarr.storage import MemoryStore
 
 from vbes.behaviors.base import library_digest
-from vbes.config import ConfigError, read_json, to_dict
+from vbes.config import ConfigError, from_dict, read_json, to_dict
 from vbes.data.plan import Resolved, ScenePlan
 from vbes.data.schema import COMMITTED, DIGEST, HEADER_KEY, POSES, SCHEMA_VERSION, SPLITS, ArraySpec, layout
 from vbes.files import atomic_write_bytes, refuse_overlap
@@ -145,9 +145,20 @@ def first_difference(a: Any, b: Any, where: str, have: str = "in the store") -> 
 
 
 def _with_new_defaults(key: str, section: Any) -> Any:
-    """A stored catalogue section with the defaults of fields added since it was written (an
-    older store had, in effect, each new field's default), so adding a field keeps stores."""
-    if key != "catalogue" or not isinstance(section, dict):
+    """A stored catalogue or env section with the defaults of fields added since it was written
+    (an older store had, in effect, each new field's default), so adding a field keeps stores."""
+    if not isinstance(section, dict):
+        return section
+    if key == "env":
+        from vbes.sim.env import EnvConfig
+        from vbes.sim.transport import TransportConfig
+
+        transport = "region_center_xy" in (section.get("scene") or {})
+        try:
+            return to_dict(from_dict(TransportConfig if transport else EnvConfig, section, "env"))
+        except ConfigError:  # not a config this vbes reads: compared as it is, and refused
+            return section
+    if key != "catalogue":
         return section
     from vbes.objects.catalogue import CatalogueConfig
     from vbes.objects.transport_items import TransportCatalogueConfig, is_transport_config
