@@ -694,8 +694,46 @@ def add_commands(sub: Any) -> Any:
     return train_sub
 
 
+def _cmd_bench_sensor_noise(args: argparse.Namespace) -> int:
+    from vbes.bench.sensors import presets_of, run_presets, table
+    from vbes.files import atomic_write_bytes
+
+    _threads(args)
+    presets = presets_of(args.presets)
+    rows = [run_presets(c, args.data, args.split, presets, args.scenes) for c in args.checkpoints]
+    print(f"selection on {args.data} ({args.split} scenes), each preset against no noise in this run:")
+    print(table(rows))
+    if args.json:
+        body = [{"checkpoint": r.checkpoint, "preset": r.preset, "metrics": r.metrics} for rs in rows for r in rs]
+        atomic_write_bytes(Path(args.json), json.dumps({"data": args.data, "split": args.split, "rows": body}).encode())
+        print(f"figures: {args.json}")
+    return 0
+
+
 def add_bench(bench_sub: Any) -> None:
-    """Add ``selector`` to the subparsers of ``vbes bench``."""
+    """Add ``selector`` and ``sensor-noise`` to the subparsers of ``vbes bench``."""
+    sn = bench_sub.add_parser(
+        "sensor-noise",
+        help="a selector's selection with real-camera noise on its input views, against none, in one run",
+        description="Validate each checkpoint on --data's scenes once per noise preset (vbes.sim.sensors: depth "
+        "noise and holes, colour jitter, calibration error) and print selection with the true box and with the "
+        "box the selector finds, each against the noise-free row with a paired 95% interval over objects "
+        "(vbes.bench.sensors).",
+    )
+    sn.add_argument("checkpoints", nargs="+", help="selector checkpoints or zoo names; the first is the reference")
+    sn.add_argument("--data", required=True, help=DATA_HELP)
+    sn.add_argument(
+        "--split", choices=["val", "all"], default="all", help="scenes of --data: held out, or all (default all)"
+    )
+    sn.add_argument(
+        "--presets",
+        default="none,depth,colour,calib1,calib2,all1,all2",
+        help="comma-separated noise presets (none is always measured; default: all of them)",
+    )
+    sn.add_argument("--scenes", type=int, default=None, help="at most this many scenes (default: all)")
+    sn.add_argument("--json", default=None, help="also write every row's figures to this file")
+    _threads_option(sn)
+    sn.set_defaults(func=_cmd_bench_sensor_noise)
     b = bench_sub.add_parser(
         "selector",
         help="selector training samples/s and 3-view inference ms beside the FLOPs of one forward pass",

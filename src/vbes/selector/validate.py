@@ -179,8 +179,13 @@ def validate(
         for source in ("detected", "refined", "depth_box"):
             if not probs[source]:
                 continue
-            alt = selection(np.concatenate(probs[source]), y, m, net.behaviors, prior, config.choice_margin)
+            found = np.concatenate(probs[source])
+            alt = selection(found, y, m, net.behaviors, prior, config.choice_margin)
             result[f"selection_{source}"] = alt.get("selection")
+            groups = _by_group(found, y, m, np.asarray(objects), net.behaviors, **rule)
+            result[f"selection_{source}_wins_by_object"] = {
+                k: round(v["selection"] * v["scenes"]) for k, v in groups.items()
+            }
     return result
 
 
