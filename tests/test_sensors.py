@@ -152,3 +152,22 @@ def test_noisy_inputs_leave_the_targets_as_rendered():
     assert noisy.inputs.rgb.dtype == batch.inputs.rgb.dtype and noisy.inputs.rgb.shape == batch.inputs.rgb.shape
     assert torch.equal(noisy.targets.depth, batch.targets.depth) and torch.equal(noisy.query.rgb, batch.query.rgb)
     assert corrupt_inputs(batch, None, rng) is batch
+
+
+def test_bench_sensor_noise_prints_each_preset_against_none(tmp_path, capsys):
+    from vbes import cli
+
+    out = tmp_path / "run"
+    train = ["train", "selector", "--data", "sim:grasp-tiny:4", "--preset", "tiny", "--steps", "2", "--out", str(out)]
+    assert cli.main([*train, "--sensor-noise", "calib1", "--no-progress"]) == 0
+    assert json.loads((out / "config.json").read_text())["sensor_noise"]["calib_translation_m"] == 0.01
+    ckpt = str(out / "best.pt")
+    bench = ["bench", "sensor-noise", ckpt, ckpt, "--data", "sim:grasp-tiny:4", "--presets", "calib2", "--threads", "1"]
+    assert cli.main([*bench, "--json", str(tmp_path / "n.json")]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| run")]
+    assert [line.split(" | ")[1] for line in lines] == ["none", "calib2", "none", "calib2"]
+    assert lines[2].split(" | ")[6] == "+0.000 [+0.000, +0.000]"  # the same checkpoint against itself
+    rows = json.loads((tmp_path / "n.json").read_text())["rows"]
+    assert rows[0]["metrics"]["depth_box_iou"] > rows[1]["metrics"]["depth_box_iou"] + 0.2  # miscalibration spoils the box
+    assert cli.main([*bench[:-4], "--presets", "fog"]) == 2
+    assert "--presets: expected names from none, depth" in capsys.readouterr().err
