@@ -168,6 +168,7 @@ def test_bench_sensor_noise_prints_each_preset_against_none(tmp_path, capsys):
     assert [line.split(" | ")[1] for line in lines] == ["none", "calib2", "none", "calib2"]
     assert lines[2].split(" | ")[6] == "+0.000 [+0.000, +0.000]"  # the same checkpoint against itself
     rows = json.loads((tmp_path / "n.json").read_text())["rows"]
-    assert rows[0]["metrics"]["depth_box_iou"] > rows[1]["metrics"]["depth_box_iou"] + 0.2  # calibration error spoils it
+    clean, miscalibrated = (r["metrics"]["depth_box_iou"] for r in rows[:2])
+    assert clean > miscalibrated + 0.2  # calibration error spoils the box from depth
     assert cli.main([*bench[:-4], "--presets", "fog"]) == 2
     assert "--presets: expected names from none, depth" in capsys.readouterr().err
