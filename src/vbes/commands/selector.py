@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -83,6 +84,9 @@ def _train_config(args: argparse.Namespace):
         config = replace(config, sensor_noise=sensor_noise(args.sensor_noise))
     return config
 
+
+#: vbes.selector.active.ACQUISITIONS, written here so that --help does not import torch.
+ACTIVE_ACQUISITIONS = ("random-k", "uncertainty", "disagreement", "decision")
 
 SENSOR_NOISE_HELP = (
     "the input views as a real RGB-D camera would give them (vbes.sim.sensors): a preset (none, depth, "
@@ -710,8 +714,76 @@ def _cmd_bench_sensor_noise(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_active(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from vbes.bench.active import curves, open_pools, plot, report
+    from vbes.files import atomic_write_bytes
+    from vbes.selector.active import ActiveConfig
+
+    _threads(args)
+    try:
+        fractions = tuple(float(f) for f in args.fractions.split(","))
+    except ValueError:
+        raise ConfigError(f"--fractions: expected comma-separated shares, got {args.fractions!r}") from None
+    config = ActiveConfig(fractions=fractions, ensemble=args.ensemble, dims=args.dims, steps=args.steps)
+    config.validate()
+    acquisitions = [a for a in args.acquisitions.split(",") if a]
+    pool, val, feature_s = open_pools(args.encoder, args.data, args.val_data)
+    start = time.perf_counter()
+    results = curves(pool, val, config, acquisitions, args.seeds)
+    loop_s = time.perf_counter() - start
+    labels = int(pool.tried.sum())
+    print(
+        f"pool: {len(pool)} scenes, {labels} labels of {len(pool.behaviors)} behaviors; validation: {len(val)} scenes "
+        f"of {len(set(val.objects))} held-out objects; {args.seeds} seeds"
+    )
+    print(report(results, val, fractions))
+    train_s = sum(r.train_s for runs in results.values() for run in runs for r in run)
+    print(
+        f"time: features {feature_s:.0f} s (0 when cached), active loops {loop_s:.0f} s, "
+        f"of which training {train_s:.0f} s"
+    )
+    out = Path(args.out)
+    plot(results, out / "curves.png", f"{args.data} ({labels} labels)")
+    body = {
+        "encoder": args.encoder,
+        "data": args.data,
+        "val_data": args.val_data,
+        "config": asdict(config),
+        "runs": {a: [[asdict(r) for r in run] for run in runs] for a, runs in results.items()},
+    }
+    atomic_write_bytes(out / "curves.json", json.dumps(body, indent=1).encode())
+    print(f"curves: {out / 'curves.png'}, {out / 'curves.json'}")
+    return 0
+
+
 def add_bench(bench_sub: Any) -> None:
-    """Add ``selector`` and ``sensor-noise`` to the subparsers of ``vbes bench``."""
+    """Add ``selector``, ``sensor-noise`` and ``active`` to the subparsers of ``vbes bench``."""
+    ac = bench_sub.add_parser(
+        "active",
+        help="label-efficiency curves of active interaction-label acquisitions against random-k, in one run",
+        description="Simulate active label collection on an all-behaviors store (vbes.selector.active): frozen "
+        "features of a label-free encoder, an ensemble of linear heads retrained each round, acquisitions "
+        "querying the untried (scene, behavior) pairs; validation selection and AUC on held-out objects per "
+        "share of the labels, per acquisition and seed.",
+    )
+    ac.add_argument("encoder", help="a selector trained with --mode pretrain (its 3D encoder is frozen)")
+    ac.add_argument("--data", required=True, help="an all-behaviors store (its training objects are the pool)")
+    ac.add_argument("--val-data", default=None, help="validation store (default: --data's held-out objects)")
+    ac.add_argument("--acquisitions", default=",".join(ACTIVE_ACQUISITIONS), help="comma-separated (default: all)")
+    ac.add_argument(
+        "--fractions",
+        default="0.1,0.2,0.3333,0.5,1.0",
+        help="label shares of the rounds (default 0.1,0.2,0.3333,0.5,1.0)",
+    )
+    ac.add_argument("--seeds", type=int, default=3, help="runs per acquisition (default 3)")
+    ac.add_argument("--ensemble", type=int, default=5, help="heads per run (default 5)")
+    ac.add_argument("--dims", type=int, default=256, help="principal components of the features (default 256)")
+    ac.add_argument("--steps", type=int, default=300, help="Adam steps per round (default 300)")
+    ac.add_argument("--out", default="runs/bench-active", help="folder for curves.png and curves.json")
+    _threads_option(ac)
+    ac.set_defaults(func=_cmd_bench_active)
     sn = bench_sub.add_parser(
         "sensor-noise",
         help="a selector's selection with real-camera noise on its input views, against none, in one run",
