@@ -745,7 +745,7 @@ def _cmd_bench_active(args: argparse.Namespace) -> int:
         f"of which training {train_s:.0f} s"
     )
     out = Path(args.out)
-    plot(results, out / "curves.png", f"{args.data} ({labels} labels)")
+    plot(results, out / "curves.png", f"{'/'.join(Path(args.data).parts[-3:])} ({labels} labels)")
     body = {
         "encoder": args.encoder,
         "data": args.data,
