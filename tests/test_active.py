@@ -63,12 +63,18 @@ def test_active_loop_pays_exactly_its_budget_and_learns_a_separable_pool():
         run_active(pool, x, val, xv, ActiveConfig(fractions=(0.5, 0.2)))
 
 
-def test_bench_active_end_to_end(tmp_path, capsys):
-    enc = tmp_path / "enc"
+@pytest.fixture(scope="module")
+def encoder(tmp_path_factory):
+    """A tiny label-free encoder (2 pretrain steps)."""
+    enc = tmp_path_factory.mktemp("enc")
     train = ["train", "selector", "--data", "sim:grasp-tiny:8", "--preset", "tiny", "--mode", "pretrain"]
-    assert cli.main([*train, "--steps", "2", "--out", str(enc), "--no-progress"]) == 0
+    assert cli.main([*train, "--steps", "2", "--out", str(enc), "--overwrite", "--no-progress"]) == 0
+    return enc / "best.pt"
+
+
+def test_bench_active_end_to_end(encoder, tmp_path, capsys):
     out = tmp_path / "active"
-    bench = ["bench", "active", str(enc / "best.pt"), "--data", "sim:grasp-tiny:8", "--seeds", "2", "--steps", "20"]
+    bench = ["bench", "active", str(encoder), "--data", "sim:grasp-tiny:8", "--seeds", "2", "--steps", "20"]
     assert cli.main([*bench, "--fractions", "0.3333,1.0", "--dims", "4", "--ensemble", "2", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert (
@@ -79,3 +85,69 @@ def test_bench_active_end_to_end(tmp_path, capsys):
     assert (out / "curves.png").read_bytes()[:4] == b"\x89PNG"
     assert cli.main([*bench, "--acquisitions", "greedy", "--out", str(out)]) == 2
     assert "--acquisitions: expected names from random-k" in capsys.readouterr().err
+
+
+LIVE = ["--catalogue", "grasp-tiny", "--library", "grasp-30", "--budget", "16", "--rounds", "2"]
+LIVE += ["--trials-per-scene", "4", "--workers", "1", "--no-progress"]
+
+
+def _committed(store) -> int:
+    from vbes.data.store import SceneStore
+
+    try:
+        return len(SceneStore.open(store).committed)
+    except ConfigError:
+        return 0
+
+
+def test_live_active_collection_resumes_a_killed_round_without_losing_or_repeating_a_query(encoder, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "live"
+    argv = [sys.executable, "-m", "vbes", "collect", "--active", "decision", "--encoder", str(encoder), *LIVE]
+    argv += ["--out", str(out)]
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    store = out / "round-01" / "store"
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None and _committed(store) < 1:
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+    os.killpg(proc.pid, signal.SIGKILL)  # mid-round: round 1's plan is on disk, part of its store
+    proc.wait()
+    plan = json.loads((out / "round-01" / "plan.json").read_text())
+    state = json.loads((out / "state.json").read_text())
+    assert state["rounds_done"] == 1 and len(state["queried"]) == 8  # round 0 only
+    done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "2 rounds, 16 trials" in done.stdout
+    assert json.loads((out / "round-01" / "plan.json").read_text()) == plan  # the round's queries were kept
+    state = json.loads((out / "state.json").read_text())
+    pairs = [tuple(p) for p in state["queried"]]
+    assert len(pairs) == len(set(pairs)) == 16  # nothing lost, nothing repeated
+    assert {(p["candidate"], b) for p in plan for b in p["behaviors"]} <= set(pairs)
+    assert _committed(out / "round-00" / "store") == _committed(store) == 2  # 2 scenes x 4 trials a round
+
+
+def test_live_active_collection_refuses_bad_settings(encoder, tmp_path, capsys):
+    base = ["collect", "--encoder", str(encoder), "--out", str(tmp_path / "x"), *LIVE]
+    assert cli.main([*base, "--active", "decision", "--budget", "6"]) == 2  # 3 a round, below 4 per scene
+    assert "--budget: 6 trials over 2 rounds is 3 a round, below one scene's 4 trials" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main([*base, "--active", "greedy"])
+    assert "invalid choice: 'greedy'" in capsys.readouterr().err
+    assert cli.main(["collect", "--active", "decision", "--out", str(tmp_path / "y"), *LIVE]) == 2
+    assert "--encoder: --active needs a label-free selector" in capsys.readouterr().err
+    other = ["--catalogue", "push-tiny", "--library", "push-scripted", "--budget", "16", "--rounds", "2"]
+    args = ["collect", "--active", "decision", "--encoder", str(encoder), "--out", str(tmp_path / "z"), *other]
+    assert cli.main([*args, "--trials-per-scene", "2", "--workers", "1", "--no-progress"]) == 2
+    assert "a selector of library 'grasp-30'" in capsys.readouterr().err
+    (tmp_path / "w").mkdir()
+    (tmp_path / "w" / "state.json").write_text(json.dumps({"library": "grasp-30", "rounds_done": 1}))
+    args[args.index(str(tmp_path / "z"))] = str(tmp_path / "w")
+    assert cli.main([*args, "--trials-per-scene", "2", "--workers", "1", "--no-progress"]) == 2
+    assert "state.json: an active collection of library 'grasp-30', not 'push-scripted'" in capsys.readouterr().err

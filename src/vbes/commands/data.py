@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from vbes.commands.flags import ConfigFlags, Flag
 from vbes.config import ConfigError, read_json
@@ -40,6 +41,8 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.env_config}: expected a JSON object of EnvConfig fields")
     base = {"env": env, **({"behaviors_per_scene": None} if args.all_behaviors else {})}
     config = COLLECT_FLAGS.build(args, base, path="collect")
+    if args.active:
+        return _collect_active(args, config)
     try:
         report = collect(config, args.out, args.workers, args.backend, args.ray_address, progress=not args.no_progress)
     except KeyboardInterrupt:
@@ -60,6 +63,20 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         f"{report.trials_per_s:.2f} trials/s "
         f"({report.backend}, {report.workers} workers, start-up {report.startup_seconds:.1f} s)"
     )
+    return 0
+
+
+def _collect_active(args: argparse.Namespace, config: Any) -> int:
+    from vbes.workflows.active_collect import LiveActiveConfig, run_live
+
+    if not args.encoder:
+        raise ConfigError("--encoder: --active needs a label-free selector (vbes train selector --mode pretrain)")
+    live = LiveActiveConfig(config, args.encoder, args.active, args.budget, args.rounds, args.trials_per_scene)
+    state = run_live(live, args.out, args.workers, progress=not args.no_progress)
+    stores = ",".join(f"{args.out}/round-{r:02d}/store" for r in range(state["rounds_done"]))
+    wins = sum(state["success"])
+    print(f"{args.out}: {state['rounds_done']} rounds, {len(state['queried'])} trials, {wins} successes")
+    print(f"train on them: vbes train selector --data {stores}")
     return 0
 
 
@@ -153,6 +170,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "--ray-address", default=None, help="existing Ray cluster (e.g. auto); default: a local one with --workers CPUs"
     )
     col.add_argument("--no-progress", action="store_true", help="no progress bar")
+    col.add_argument(
+        "--active",
+        choices=["random-k", "uncertainty", "disagreement", "decision"],
+        default=None,
+        help="collect actively instead (vbes.workflows.active_collect): rounds of the trials this acquisition "
+        "scores best, by an ensemble on --encoder's frozen features; resumable per round",
+    )
+    col.add_argument("--encoder", default=None, help="with --active: a selector trained with --mode pretrain")
+    col.add_argument("--budget", type=int, default=100, help="with --active: trials in all (default 100)")
+    col.add_argument("--rounds", type=int, default=4, help="with --active: rounds (default 4)")
+    col.add_argument(
+        "--trials-per-scene", type=int, default=5, help="with --active: trials per scene visited in a round (default 5)"
+    )
     col.set_defaults(func=_cmd_collect)
 
     data = sub.add_parser("data", help="interaction-label stores: info, verify, show")

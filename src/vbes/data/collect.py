@@ -402,6 +402,21 @@ class CollectReport:
         return self.new_trials / self.seconds if self.seconds > 0 else float("nan")
 
 
+def check_plan(plan: list[ScenePlan], behaviors: int) -> None:
+    """ConfigError unless ``plan`` is a store's plan: scenes indexed 0..N-1 in order, each with
+    the same number (>= 1) of trials of behaviors of the library, one seed per trial."""
+    if not plan:
+        raise ConfigError("plan: expected at least one scene")
+    trials = len(plan[0].behaviors)
+    for i, scene in enumerate(plan):
+        if scene.index != i:
+            raise ConfigError(f"plan[{i}].index: expected {i} (scenes in order), got {scene.index}")
+        if len(scene.behaviors) != trials or len(scene.trial_seeds) != trials or trials < 1:
+            raise ConfigError(f"plan[{i}]: expected {trials} trials with one seed each, like plan[0]")
+        if any(not 0 <= b < behaviors for b in scene.behaviors):
+            raise ConfigError(f"plan[{i}].behaviors: expected indices 0..{behaviors - 1}, got {list(scene.behaviors)}")
+
+
 def collect(
     config: CollectConfig,
     out: str | os.PathLike,
@@ -409,14 +424,20 @@ def collect(
     backend: str = "local",
     ray_address: str | None = None,
     progress: bool = True,
+    plan: list[ScenePlan] | None = None,
 ) -> CollectReport:
     """Collect (or resume collecting) ``config`` into the store at ``out``; a resumed store is
-    checked first and its damaged scenes are collected again (``CollectReport.repaired``)."""
+    checked first and its damaged scenes are collected again (``CollectReport.repaired``).
+    ``plan``: these scenes and trials instead of ``config``'s own draw (an active collection's
+    round: :func:`check_plan` rules)."""
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError(f"workers: expected an integer >= 1 (leave it out for all cores), got {workers!r}")
     workers = workers or os.cpu_count() or 1
     started = time.perf_counter()
     resolved = resolve(config, workers=workers)
+    if plan is not None:
+        check_plan(plan, len(resolved.library.behaviors))
+        resolved = dataclasses.replace(resolved, plan=list(plan))
     job = Job.of(resolved)
     runner = make_backend(job, backend, workers, ray_address)
     header = make_header(resolved)

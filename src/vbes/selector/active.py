@@ -170,6 +170,30 @@ class Heads:
             opt.step()
 
 
+def pair_scores(acquisition: str, probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """How much each (scene, behavior) pair is worth querying, ``[N, K]``, from the ensemble's
+    ``[E, N, K]`` probabilities (random-k: a random score; ties broken at random)."""
+    mean, std = probs.mean(0), probs.std(0)
+    if acquisition == "random-k":
+        score = rng.random(mean.shape)
+    elif acquisition == "uncertainty":
+        score = -np.abs(mean - 0.5)
+    elif acquisition == "disagreement":
+        score = std
+    elif acquisition == "decision":
+        choice = mean.argmax(1)
+        rows = np.arange(len(mean))
+        lower = (mean - std)[rows, choice]
+        upper = mean + std
+        score = upper - lower[:, None]
+        rival = upper.copy()
+        rival[rows, choice] = -np.inf
+        score[rows, choice] = rival.max(1) - lower
+    else:
+        raise ConfigError(f"acquisition: expected one of {', '.join(ACQUISITIONS)}, got {acquisition!r}")
+    return score + 1e-9 * rng.random(score.shape)
+
+
 def acquire(
     acquisition: str,
     probs: np.ndarray,
@@ -187,27 +211,21 @@ def acquire(
         return pick
     if acquisition == "random-k":
         return _random_k(free, queried, budget, rng)
-    mean, std = probs.mean(0), probs.std(0)
-    if acquisition == "uncertainty":
-        score = -np.abs(mean - 0.5)
-    elif acquisition == "disagreement":
-        score = std
-    elif acquisition == "decision":
-        choice = mean.argmax(1)
-        rows = np.arange(len(mean))
-        lower = (mean - std)[rows, choice]
-        upper = mean + std
-        score = upper - lower[:, None]
-        rival = upper.copy()
-        rival[rows, choice] = -np.inf
-        score[rows, choice] = rival.max(1) - lower
-    else:
-        raise ConfigError(f"acquisition: expected one of {', '.join(ACQUISITIONS)}, got {acquisition!r}")
-    score = score + 1e-9 * rng.random(score.shape)  # break ties at random
-    score = np.where(free, score, -np.inf)
+    score = np.where(free, pair_scores(acquisition, probs, rng), -np.inf)
     flat = np.argpartition(-score.ravel(), budget - 1)[:budget]
     pick.ravel()[flat] = True
     return pick
+
+
+def acquire_scenes(score: np.ndarray, free: np.ndarray, scenes: int, per_scene: int) -> list[tuple[int, list[int]]]:
+    """A round of a live collection, where each visited scene gets the same number of trials:
+    the ``scenes`` scenes whose best ``per_scene`` free pairs score highest in sum, each with
+    those behaviors (best first)."""
+    ranked = np.argsort(-np.where(free, score, -np.inf), axis=1)[:, :per_scene]
+    enough = free.sum(1) >= per_scene
+    value = np.where(enough, np.take_along_axis(np.where(free, score, 0.0), ranked, 1).sum(1), -np.inf)
+    order = [int(i) for i in np.argsort(-value) if np.isfinite(value[i])][:scenes]
+    return [(i, [int(b) for b in ranked[i]]) for i in order]
 
 
 def _random_k(free: np.ndarray, queried: np.ndarray, budget: int, rng: np.random.Generator) -> np.ndarray:
