@@ -28,7 +28,8 @@ OLD_OPTIONS = [
 #: Options added since the flags were derived, each tested where its feature is (tests/test_distributed.py):
 #: the TrainConfig flags --precision and --prefetch and the launcher option --ddp.
 ADDED_FLAGS = ["--precision", "--prefetch"]
-ADDED_OPTIONS = ["--ddp", "--i-know-this-is-the-test-set", *ADDED_FLAGS]  # the latter: the sealed test split
+#: --i-know-this-is-the-test-set: the sealed test split; --sensor-noise: tests/test_sensors.py.
+ADDED_OPTIONS = ["--ddp", "--i-know-this-is-the-test-set", "--sensor-noise", *ADDED_FLAGS]
 
 #: The old parser's TrainConfig flags: option -> add_argument keywords (types and choices as they were).
 OLD_FLAGS = {

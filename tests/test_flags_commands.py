@@ -275,10 +275,14 @@ def collect_both(built, argv: list[str], tmp_path) -> tuple[dict | str, dict | s
     return old, built(["collect", *argv])
 
 
+#: Options added since: the live active collection's (tests/test_active.py).
+ADDED_COLLECT_OPTIONS = ["--active", "--encoder", "--budget", "--rounds", "--trials-per-scene"]
+
+
 def test_collect_flags_are_the_old_options():
     parser = subparser("collect")
     options = [o for a in parser._actions for o in a.option_strings]
-    assert sorted(options) == sorted(OLD_COLLECT_OPTIONS)
+    assert sorted(options) == sorted(OLD_COLLECT_OPTIONS + ADDED_COLLECT_OPTIONS)
     usage = " ".join(parser.format_usage().split())
     assert "[--behaviors-per-scene BEHAVIORS_PER_SCENE | --all-behaviors]" in usage
     assert "[--task {grasp,push,transport}] [--split {train,test,all}]" in usage
