@@ -137,9 +137,9 @@ def test_live_active_collection_refuses_bad_settings(encoder, tmp_path, capsys):
     base = ["collect", "--encoder", str(encoder), "--out", str(tmp_path / "x"), *LIVE]
     assert cli.main([*base, "--active", "decision", "--budget", "6"]) == 2  # 3 a round, below 4 per scene
     assert "--budget: 6 trials over 2 rounds is 3 a round, below one scene's 4 trials" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        cli.main([*base, "--active", "greedy"])
-    assert "invalid choice: 'greedy'" in capsys.readouterr().err
+    assert cli.main([*base, "--active", "greedy"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--active: expected one of random-k, uncertainty, disagreement, decision" in err
     assert cli.main(["collect", "--active", "decision", "--out", str(tmp_path / "y"), *LIVE]) == 2
     assert "--encoder: --active needs a label-free selector" in capsys.readouterr().err
     other = ["--catalogue", "push-tiny", "--library", "push-scripted", "--budget", "16", "--rounds", "2"]

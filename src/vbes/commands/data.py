@@ -172,10 +172,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     col.add_argument("--no-progress", action="store_true", help="no progress bar")
     col.add_argument(
         "--active",
-        choices=["random-k", "uncertainty", "disagreement", "decision"],
         default=None,
+        metavar="ACQUISITION",
         help="collect actively instead (vbes.workflows.active_collect): rounds of the trials this acquisition "
-        "scores best, by an ensemble on --encoder's frozen features; resumable per round",
+        "(random-k, uncertainty, disagreement or decision) scores best, by an ensemble on --encoder's frozen "
+        "features; resumable per round",
     )
     col.add_argument("--encoder", default=None, help="with --active: a selector trained with --mode pretrain")
     col.add_argument("--budget", type=int, default=100, help="with --active: trials in all (default 100)")
