@@ -121,5 +121,7 @@ def test_vbes_run_writes_the_trajectory(frames_dir, tmp_path, capsys):
     assert "chosen behavior: " in printed and "trajectory: " in printed
     body = json.loads(out.read_text())
     assert body["behavior"] in printed and len(body["poses"]) == body["steps"] + 1 and body["control_period_s"] == 0.04
+    assert cli.main(["run", "--frames", str(frames_dir), "--box", "detector", "--out", str(out)]) == 0
+    assert "(detector); chosen behavior" in capsys.readouterr().out
     assert cli.main(["run", "--frames", str(tmp_path / "none"), "--out", str(tmp_path / "x.json")]) == 2
     assert "frames.json: no such file" in capsys.readouterr().err and not (tmp_path / "x.json").exists()

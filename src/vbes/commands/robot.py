@@ -13,7 +13,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     goal = np.asarray(args.goal, dtype=np.float64) if args.goal else None
     gripper = np.asarray(args.gripper, dtype=np.float64) if args.gripper else None
-    run = plan_from_frames(args.frames, args.checkpoint, args.library, goal, gripper, args.max_steps)
+    run = plan_from_frames(args.frames, args.checkpoint, args.library, goal, gripper, args.max_steps, args.box)
     pred = run.prediction
     c = [round(float(v), 3) for v in pred.box_center]
     print(f"object: box centre {c} ({pred.box_source}); chosen behavior: {run.behavior}")
@@ -55,6 +55,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar=("X", "Y", "Z"),
         help="the grip's start (frames' world; default 30 cm above the object)",
+    )
+    run.add_argument(
+        "--box",
+        choices=["detector+depth", "detector", "depth"],
+        default="detector+depth",
+        help="where the object's box comes from (as vbes selector predict; detector for a rig calibrated no better "
+        "than 1-2 cm, BENCHMARKS.md 'Sensor noise'; default detector+depth)",
     )
     run.add_argument("--max-steps", type=int, default=150, help="control periods at most (default 150, 6 s)")
     run.set_defaults(func=_cmd_run)

@@ -17,7 +17,7 @@ from vbes.behaviors.library import library_spec
 from vbes.behaviors.robot import RecordingRobot, run_behavior, start_state
 from vbes.config import ConfigError
 from vbes.data.frames import read_frames
-from vbes.selector.inference import IMAGE_SIZE, Prediction, Selector
+from vbes.selector.inference import IMAGE_SIZE, BoxSource, Prediction, Selector
 from vbes.sim.env import grasp_config, push_config
 
 #: The control layout each task's behaviors were made for (the env's).
@@ -43,11 +43,14 @@ def plan_from_frames(
     goal: np.ndarray | None = None,
     gripper: np.ndarray | None = None,
     max_steps: int = 150,
+    box_source: BoxSource = "detector+depth",
 ) -> PlannedRun:
     """Choose a behavior for the object in ``frames_dir`` and run it on a recording robot.
     ``goal`` and ``gripper`` (the grip's start position) are in the frames' world; a grasp's
     goal defaults to a lift of :data:`LIFT_M`, a push needs one; the gripper starts
-    :data:`START_ABOVE_M` above the box, top-down, fingers open."""
+    :data:`START_ABOVE_M` above the box, top-down, fingers open. ``box_source``: as
+    :meth:`~vbes.selector.inference.Selector.predict` (``detector`` for a rig whose calibration is
+    uncertain to 1-2 cm: BENCHMARKS.md, "Sensor noise")."""
     if max_steps < 1:
         raise ConfigError(f"--max-steps: expected an integer >= 1, got {max_steps}")
     selector = Selector.load(checkpoint, library)
@@ -55,7 +58,7 @@ def plan_from_frames(
     if spec.task not in CONTROL:
         raise ConfigError(f"library {spec.name!r}: vbes run plans grasp and push behaviors, not {spec.task!r} ones")
     frames = read_frames(frames_dir, size=IMAGE_SIZE)
-    pred = selector.predict_frames(frames)
+    pred = selector.predict_frames(frames, box_source=box_source)
     _, world_T_sel = frames.in_table_frame(np.asarray(selector.net.config.table_top_center))
     sel_T_world = geometry.invert_transform(world_T_sel)
 
