@@ -22,6 +22,13 @@ def synthetic_pool(scenes: int, behaviors: int = 6, seed: int = 0) -> Pool:
     return Pool(features, labels, np.ones_like(labels), objects, [f"b{j}" for j in range(behaviors)])
 
 
+def test_the_command_line_names_the_acquisitions_there_are():
+    from vbes.commands.selector import ACTIVE_ACQUISITIONS
+    from vbes.selector.active import ACQUISITIONS
+
+    assert ACTIVE_ACQUISITIONS == ACQUISITIONS
+
+
 def test_random_k_spreads_the_budget_evenly_over_scenes():
     free = np.ones((10, 6), bool)
     pick = _random_k(free, np.zeros_like(free), 25, np.random.default_rng(0))

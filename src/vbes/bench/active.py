@@ -30,7 +30,9 @@ from vbes.stats import paired_object_bootstrap
 
 
 def _cached_pool(net: Any, config: Any, source: Any, key: str, progress: bool) -> tuple[Pool, float]:
-    """``pool_features`` of ``source``, from the cache when this encoder met these scenes."""
+    """``pool_features`` of ``source``, from the cache when this encoder met these scenes (the
+    key names the encoder's bytes, the store, the split and its scene count)."""
+    key = f"{key}|{len(source)}"
     path = cache_dir() / "active" / f"{hashlib.sha256(key.encode()).hexdigest()[:20]}.npz"
     if path.is_file():
         with np.load(path, allow_pickle=False) as f:
@@ -40,7 +42,7 @@ def _cached_pool(net: Any, config: Any, source: Any, key: str, progress: bool) -
     pool = pool_features(net, config, source)
     seconds = time.perf_counter() - start
     buf = io.BytesIO()
-    arrays = {k: v for k, v in asdict(pool).items()}
+    arrays = asdict(pool)
     arrays["objects"], arrays["behaviors"] = np.array(pool.objects), np.array(pool.behaviors)
     np.savez(buf, **arrays)
     atomic_write_bytes(path, buf.getvalue())

@@ -303,8 +303,7 @@ def _predict_frames(args: argparse.Namespace) -> int:
     print(f"choice: {pred.best}" + _margin_note(pred, selector.config.choice_margin))
     print(f"latency: {pred.latency_ms:.1f} ms ({len(frames.names)} views at {size[0]} x {size[1]})")
     if args.picture:
-        item = {**frames.item(), "rgb": frames.rgb}
-        atomic_write_bytes(Path(args.picture), prediction_picture(item, pred, top=args.top))
+        atomic_write_bytes(Path(args.picture), prediction_picture(frames.item(), pred, top=args.top))
         print(f"picture: {args.picture}")
     if args.json:
         record = {"box_source": pred.box_source, "box_center": c, "box_half_extents": h, "choice": pred.best}

@@ -81,12 +81,16 @@ class Frames:
             "world_T_cam": self.world_T_cam.astype(np.float32),
         }
 
-    def in_table_frame(self, table_top_center: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """The item arrays with poses moved into the frame a selector was trained in: the table
-        centre at ``table_top_center``, its normal up, ``x_axis`` along x. Returns the arrays
-        and ``world_T_sel`` (maps that frame's points back into the frames' world)."""
+    def world_T_sel(self, table_top_center: np.ndarray) -> np.ndarray:
+        """The frame a selector was trained in, in the frames' world: the table centre at
+        ``table_top_center``, its normal up, ``x_axis`` along x."""
         sel_T_table = geometry.make_transform(np.eye(3), np.asarray(table_top_center, dtype=np.float64))
-        world_T_sel = self.workspace.world_T_table() @ geometry.invert_transform(sel_T_table)
+        return self.workspace.world_T_table() @ geometry.invert_transform(sel_T_table)
+
+    def in_table_frame(self, table_top_center: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The item arrays with poses moved into the frame a selector was trained in
+        (:meth:`world_T_sel`), and ``world_T_sel`` (maps that frame's points back)."""
+        world_T_sel = self.world_T_sel(table_top_center)
         sel_T_world = geometry.invert_transform(world_T_sel)
         item = self.item()
         item["world_T_cam"] = (sel_T_world @ self.world_T_cam.astype(np.float64)).astype(np.float32)

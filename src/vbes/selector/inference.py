@@ -31,10 +31,11 @@ from vbes.selector.config import TrainConfig
 from vbes.selector.items import views_from_list
 from vbes.selector.metrics import choose
 from vbes.selector.model import SelectorNet
+from vbes.sim.cameras import CameraRigConfig
 
 BoxSource = Literal["detector", "detector+depth", "depth"]
 #: The image size (width, height) the selectors are trained at: every env's default camera.
-IMAGE_SIZE = (128, 128)
+IMAGE_SIZE = (CameraRigConfig.width, CameraRigConfig.height)
 
 
 @dataclass

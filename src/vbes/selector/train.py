@@ -366,7 +366,8 @@ class _Run:
         batch = to_batch(
             collate(scenes), config.input_views, config.target_views, rng, others=config.view_consistency, rows=rows
         )
-        batch = corrupt_inputs(batch, config.sensor_noise, np.random.default_rng([config.seed, step, 13, first]))
+        if config.sensor_noise is not None:
+            batch = corrupt_inputs(batch, config.sensor_noise, np.random.default_rng([config.seed, step, 13, first]))
         noise = None
         if config.crop_jitter > 0:
             noise = torch.as_tensor(rng.normal(0.0, config.crop_jitter, size=(config.batch_size, 3))[first:last])

@@ -123,8 +123,11 @@ def _state(out: Path, config: LiveActiveConfig, library: str) -> dict[str, Any]:
     return state
 
 
-def _round_plan(config: LiveActiveConfig, pool: Pool, state: dict[str, Any], r: int) -> list[dict[str, Any]]:
-    """The scenes and behaviors of round ``r`` from the labels so far."""
+def _round_plan(
+    config: LiveActiveConfig, pool: Pool, x: np.ndarray | None, state: dict[str, Any], r: int
+) -> list[dict[str, Any]]:
+    """The scenes and behaviors of round ``r`` from the labels so far; ``x``: the pool's
+    whitened features (None for random-k, which scores nothing)."""
     queried = np.zeros_like(pool.tried)
     labels = np.zeros_like(pool.tried)
     for (i, b), s in zip(state["queried"], state["success"], strict=True):
@@ -132,8 +135,7 @@ def _round_plan(config: LiveActiveConfig, pool: Pool, state: dict[str, Any], r: 
     rng = np.random.default_rng([config.collect.seed, 4242, r])
     acquisition = config.acquisition if r > 0 else "random-k"  # nothing to score before any label
     probs = np.zeros((1, *queried.shape))
-    if acquisition != "random-k":
-        x, _ = whiten(pool, [], config.dims)
+    if acquisition != "random-k" and x is not None:
         active = ActiveConfig(acquisition, ensemble=config.ensemble, dims=config.dims, steps=config.steps)  # type: ignore[arg-type]
         heads = Heads(config.ensemble, len(pool.behaviors), x.shape[1], config.collect.seed)
         heads.fit(x, labels, queried, active)
@@ -153,11 +155,14 @@ def run_live(config: LiveActiveConfig, out: Path, workers: int | None = None, pr
     out.mkdir(parents=True, exist_ok=True)
     state = _state(out, config, library)
     pool = _features(config, resolved, out)
+    x: np.ndarray | None = None
     for r in range(state["rounds_done"], config.rounds):
         folder = out / f"round-{r:02d}"
         plan_path = folder / "plan.json"
         if not plan_path.is_file():  # decided before any trial runs: a resumed round repeats nothing
-            atomic_write_bytes(plan_path, json.dumps(_round_plan(config, pool, state, r)).encode())
+            if x is None and config.acquisition != "random-k" and r > 0:
+                x, _ = whiten(pool, [], config.dims)  # the features do not change: one projection per run
+            atomic_write_bytes(plan_path, json.dumps(_round_plan(config, pool, x, state, r)).encode())
         picks = read_json(plan_path)
         plan = []
         for j, pick in enumerate(picks):

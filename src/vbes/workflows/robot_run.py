@@ -59,7 +59,7 @@ def plan_from_frames(
         raise ConfigError(f"library {spec.name!r}: vbes run plans grasp and push behaviors, not {spec.task!r} ones")
     frames = read_frames(frames_dir, size=IMAGE_SIZE)
     pred = selector.predict_frames(frames, box_source=box_source)
-    _, world_T_sel = frames.in_table_frame(np.asarray(selector.net.config.table_top_center))
+    world_T_sel = frames.world_T_sel(np.asarray(selector.net.config.table_top_center))
     sel_T_world = geometry.invert_transform(world_T_sel)
 
     def to_sel(point: np.ndarray) -> np.ndarray:
